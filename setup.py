@@ -1,0 +1,37 @@
+"""ament_python set-up: `colcon build` installs the console scripts into lib/singularity_monitor."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "singularity_monitor"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "bench"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
+        (f"share/{PACKAGE}/bags/reference", glob("bags/reference/*")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="singularity_monitor developers",
+    maintainer_email="dev@singularity-monitor.invalid",
+    description="Live and offline singularity margins (Theorems 1 and 2) for serial manipulators.",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            f"analyze = {PACKAGE}.cli:analyze_main",
+            f"monitor = {PACKAGE}.cli:monitor_main",
+            f"tracer = {PACKAGE}.cli:tracer_main",
+            f"replay = {PACKAGE}.cli:replay_main",
+            f"play = {PACKAGE}.cli:play_main",
+            f"validate = {PACKAGE}.cli:validate_main",
+            f"demo = {PACKAGE}.cli:demo_main",
+        ],
+    },
+)
