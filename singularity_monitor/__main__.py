@@ -1,0 +1,6 @@
+"""python -m singularity_monitor <command> ..."""
+import sys
+
+from singularity_monitor.cli import main
+
+sys.exit(main())

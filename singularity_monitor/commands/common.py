@@ -1,0 +1,61 @@
+"""Arguments and set-up shared by the commands that build a MarginModel from a URDF."""
+from __future__ import annotations
+
+import argparse
+import math
+
+from singularity_monitor.cli import CommandError
+
+
+def add_model_arguments(parser: argparse.ArgumentParser, urdf_help: str | None = None) -> None:
+    """--urdf --base --tip --lambda0 --reference --rows --locations (PR2 left arm defaults)."""
+    parser.add_argument("--urdf", metavar="FILE",
+                        help=urdf_help or "URDF file (default: the package's PR2 left arm)")
+    parser.add_argument("--base", metavar="LINK", help="chain base link (default: torso_lift_link "
+                        "for the PR2 URDF)")
+    parser.add_argument("--tip", metavar="LINK", help="chain tip link (default: "
+                        "l_gripper_tool_frame for the PR2 URDF)")
+    parser.add_argument("--lambda0", type=_nonneg_float, default=None, metavar="L0",
+                        help="singular-region threshold lambda_0 (default 0.01)")
+    parser.add_argument("--reference", choices=("spatial", "end_effector"), default="spatial",
+                        help="Jacobian reference: the paper's spatial J (default) or the "
+                        "tip-origin velocity in base axes")
+    parser.add_argument("--rows", choices=("full", "translation", "rotation"), default="full",
+                        help="task rows of J (default full)")
+    parser.add_argument("--locations", default="all", metavar="LIST",
+                        help="uncertainty-chain locations: all (default), none, or "
+                        "base,JOINT,... (after JOINT)")
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
+    return value
+
+
+def build_model(args: argparse.Namespace, urdf_text: str | None = None):
+    """MarginModel from the parsed arguments; URDF from --urdf, else urdf_text, else the PR2."""
+    from singularity_monitor import resources
+    from singularity_monitor.margins import MarginModel, MarginSettings, parse_locations
+    from singularity_monitor.urdf import UrdfError, load_urdf
+
+    defaults = resources.pr2_defaults()
+    use_pr2 = args.urdf is None and urdf_text is None
+    base = args.base or (defaults["base_link"] if use_pr2 else None)
+    tip = args.tip or (defaults["tip_link"] if use_pr2 else None)
+    if base is None or tip is None:
+        raise CommandError("--base and --tip are required with a URDF other than the PR2 default")
+    lambda0 = defaults["lambda_0"] if args.lambda0 is None else args.lambda0
+    try:
+        robot = load_urdf(args.urdf if args.urdf is not None else
+                          (urdf_text if urdf_text is not None else resources.pr2_urdf()))
+        chain = robot.chain(base, tip)
+        settings = MarginSettings(lambda_0=lambda0, reference=args.reference, rows=args.rows,
+                                  locations=parse_locations(args.locations))
+        return MarginModel(chain, settings)
+    except (UrdfError, ValueError) as exc:
+        raise CommandError(str(exc)) from None
