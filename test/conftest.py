@@ -1,0 +1,55 @@
+"""Shared fixtures. ROS isolation is set here, before any test imports rclpy: a domain id of
+this test process's own (so parallel runs on one machine never see each other) and discovery
+limited to localhost."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+os.environ["ROS_DOMAIN_ID"] = str(120 + os.getpid() % 100)  # 120..219, below 232
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# The venv prefix holds share/ament_index and the .msg files (the wheels do not set this).
+os.environ.setdefault("AMENT_PREFIX_PATH", __import__("sys").prefix)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def erd_robots() -> Path:
+    import sys
+
+    for base in sys.path:
+        candidate = Path(base) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+        if candidate.is_dir():
+            return candidate
+    pytest.skip("example-robot-data is not installed")
+
+
+@pytest.fixture(scope="session")
+def pr2_chain():
+    from singularity_monitor import resources
+    from singularity_monitor.urdf import load_urdf
+
+    d = resources.pr2_defaults()
+    return load_urdf(resources.pr2_urdf()).chain(d["base_link"], d["tip_link"])
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20261213)
+
+
+@pytest.fixture
+def ros_context():
+    """A private rclpy Context, initialised for one test and shut down after it."""
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)
