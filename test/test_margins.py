@@ -1,0 +1,246 @@
+"""lambda_min (eq. 5), lambda'_j (eq. 11) and the margins of Theorem 1 (eq. 9) and Theorem 2
+(eq. 14) against finite differences of lambda_min computed from Pinocchio's Jacobian with
+numpy.linalg.eigvalsh (virtual joints: a URDF with the uncertainty chain written in)."""
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from robots import (ROW_INDICES, SO101, PinArm, arm_case, insert_virtual_chain, location_link,
+                    our_chain, pin_lambda_min, random_configurations, serial_urdf)
+from singularity_monitor.margins import MarginModel, MarginSettings
+
+H = 1e-6
+ARMS = ("pr2", "generated", "panda", "ur5", "kinova")
+
+
+@functools.lru_cache(maxsize=None)
+def setup(name: str):
+    text, base, tip = arm_case(name)
+    chain = our_chain(text, base, tip)
+    return chain, PinArm(text, base, tip, chain.names)
+
+
+@functools.lru_cache(maxsize=None)
+def virtual_pin(name: str, location: str) -> PinArm:
+    text, base, tip = arm_case(name)
+    chain = setup(name)[0]
+    new_text, new_tip, virt = insert_virtual_chain(text, location_link(chain, location), tip)
+    index = chain.location_index(location)
+    return PinArm(new_text, base, new_tip, chain.names[:index] + virt + chain.names[index:])
+
+
+def fd_joint(pa: PinArm, q: np.ndarray, ref: str, rows: str) -> np.ndarray:
+    r = ROW_INDICES[rows]
+    out = np.empty(len(q))
+    for j in range(len(q)):
+        e = np.zeros(len(q))
+        e[j] = H
+        out[j] = (pin_lambda_min(pa, q + e, ref, r) - pin_lambda_min(pa, q - e, ref, r)) / (2 * H)
+    return out
+
+
+def fd_virtual(name: str, chain, q: np.ndarray, ref: str, rows: str) -> np.ndarray:
+    r = ROW_INDICES[rows]
+    out = []
+    for location in chain.locations:
+        index = chain.location_index(location)
+        pa = virtual_pin(name, location)
+        real = [c for c in range(chain.n + 6) if not index <= c < index + 6]
+        base_q = np.concatenate([q[:index], np.zeros(6), q[index:]])
+        for k in range(6):
+            e = np.zeros(chain.n + 6)
+            e[index + k] = H
+            out.append((pin_lambda_min(pa, base_q + e, ref, r, real)
+                        - pin_lambda_min(pa, base_q - e, ref, r, real)) / (2 * H))
+    return np.array(out)
+
+
+def expected_margin(lam: float, lam0: float, dlam: np.ndarray) -> np.ndarray:
+    """eq. 9 / 14 from the FD derivative: 0 inside D, |(lam0 - lam) / dlam|, inf when dlam = 0."""
+    with np.errstate(divide="ignore"):
+        m = np.abs((lam0 - lam) / dlam)
+    return np.zeros_like(dlam) if lam < lam0 else m
+
+
+def check_margins(got: np.ndarray, lam: float, lam0: float, fd: np.ndarray) -> None:
+    """got == |(lam0 - lam) / fd| where |fd| is clear of FD noise; and the rate implied by the
+    margin, |lam - lam0| / margin (0 where unbounded), equals |fd| to FD accuracy everywhere."""
+    expected = expected_margin(lam, lam0, fd)
+    clear = np.abs(fd) > 1e-3
+    np.testing.assert_allclose(got[clear], expected[clear], rtol=1e-5)
+    with np.errstate(divide="ignore"):
+        rate = np.where(np.isinf(got), 0.0, abs(lam - lam0) / got)
+    np.testing.assert_allclose(rate, np.abs(fd), atol=1e-6 * max(1.0, lam))
+
+
+@pytest.mark.parametrize("name", ARMS)
+@pytest.mark.parametrize("ref", ("spatial", "end_effector"))
+@pytest.mark.parametrize("rows", ("full", "translation", "rotation"))
+def test_dlambda_and_margins_match_finite_differences(name, ref, rows):
+    chain, pa = setup(name)
+    r = ROW_INDICES[rows]
+    for q in random_configurations(chain, np.random.default_rng(11), 2):
+        lam_pin = pin_lambda_min(pa, q, ref, r)
+        lam0 = 0.5 * lam_pin  # outside D: margins are finite distances
+        model = MarginModel(chain, MarginSettings(lambda_0=lam0, reference=ref, rows=rows))
+        res = model.evaluate(q)
+        assert not res.repeated
+        assert res.lambda_min == pytest.approx(lam_pin, rel=1e-9, abs=1e-13)
+        assert model.lambda_min(q) == pytest.approx(lam_pin, rel=1e-9, abs=1e-13)
+        fd = fd_joint(pa, q, ref, rows)
+        np.testing.assert_allclose(res.joint_dlambda, fd, atol=1e-6 * max(1.0, lam_pin))
+        check_margins(res.joint_margin, res.lambda_min, lam0, fd)
+        vfd = fd_virtual(name, chain, q, ref, rows)
+        np.testing.assert_allclose(res.virtual_dlambda, vfd, atol=1e-6 * max(1.0, lam_pin))
+        check_margins(res.virtual_margin, res.lambda_min, lam0, vfd)
+
+
+def test_inside_the_region_every_margin_is_zero():
+    chain, pa = setup("pr2")
+    q = random_configurations(chain, np.random.default_rng(3), 1)[0]
+    lam = pin_lambda_min(pa, q, "spatial", ROW_INDICES["full"])
+    res = MarginModel(chain, MarginSettings(lambda_0=2 * lam)).evaluate(q)
+    assert res.singular
+    assert np.all(res.joint_margin == 0.0) and np.all(res.virtual_margin == 0.0)
+
+
+def test_last_joint_and_tool_location_are_unbounded_in_the_spatial_reference():
+    chain, _ = setup("pr2")
+    q = random_configurations(chain, np.random.default_rng(5), 1)[0]
+    res = MarginModel(chain, MarginSettings(lambda_0=1e-6)).evaluate(q)
+    assert res.joint_dlambda[-1] == 0.0 and math.isinf(res.joint_margin[-1])
+    last = [k for k, (after, _) in enumerate(res.virtual_names) if after == chain.names[-1]]
+    assert len(last) == 6
+    assert np.all(res.virtual_dlambda[last] == 0.0) and np.all(np.isinf(res.virtual_margin[last]))
+    assert not res.virtual_affects[last].any() and res.virtual_affects[:last[0]].all()
+    assert any("tool frame" in note for note in res.notes)
+    d = res.to_dict()
+    assert d["joints"][-1]["margin"] is None
+    assert all(v["margin"] is None and v["affects_jacobian"] is False
+               for v in d["virtual_joints"] if v["after"] == chain.names[-1])
+    # In the end-effector reference the tool-frame error moves the tip: it does count.
+    res_ee = MarginModel(chain, MarginSettings(lambda_0=1e-6, reference="end_effector")).evaluate(q)
+    assert res_ee.virtual_affects.all()
+    assert np.abs(res_ee.virtual_dlambda[last]).max() > 1e-6
+
+
+def _one_sided(pa: PinArm, q: np.ndarray, rows: list[int], j: int, h: float) -> tuple[float, float]:
+    e = np.zeros(len(q))
+    e[j] = h
+    lam = pin_lambda_min(pa, q, "spatial", rows)
+    right = (pin_lambda_min(pa, q + e, "spatial", rows) - lam) / h
+    left = (lam - pin_lambda_min(pa, q - e, "spatial", rows)) / h
+    return right, left
+
+
+def test_repeated_lambda_min_reports_one_sided_derivatives():
+    """A spherical wrist with orthogonal axes z, y, x at q = 0: rows=rotation gives J J^T = I,
+    lambda_min = 1 three times over. Moving joint 2 tilts the x axis towards z: lambda_min =
+    1 - |sin theta_2|, not differentiable; the right derivative is reported."""
+    text = serial_urdf([("revolute", "0 0 0.1", "0 0 0", "0 0 1"),
+                        ("revolute", "0 0 0.1", "0 0 0", "0 1 0"),
+                        ("revolute", "0.1 0 0", "0 0 0", "1 0 0")], name="wrist")
+    chain = our_chain(text, "b", "tip")
+    pa = PinArm(text, "b", "tip", chain.names)
+    q = np.zeros(3)
+    lam0 = 0.25
+    res = MarginModel(chain, MarginSettings(lambda_0=lam0, rows="rotation")).evaluate(q)
+    assert res.repeated
+    assert res.lambda_min == pytest.approx(1.0, abs=1e-12)
+    rows = ROW_INDICES["rotation"]
+    h = 1e-7
+    for j in range(3):
+        right, left = _one_sided(pa, q, rows, j, h)
+        assert res.joint_dlambda[j] == pytest.approx(right, abs=1e-5), j
+        rate = max(-right, left)
+        if rate > 1e-4:
+            assert res.joint_margin[j] == pytest.approx((res.lambda_min - lam0) / rate, rel=1e-5)
+        else:
+            assert math.isinf(res.joint_margin[j])
+    assert res.joint_dlambda[1] == pytest.approx(-1.0, abs=1e-5)  # the non-smooth one
+
+
+def test_rank_deficient_double_zero_is_repeated_and_zero():
+    """Four joints, rows=full: J J^T has a double zero eigenvalue everywhere."""
+    text = serial_urdf([("revolute", "0 0 0.1", "0 0 0", "0 0 1"),
+                        ("revolute", "0 0 0.2", "0 0 0", "0 1 0"),
+                        ("revolute", "0.3 0 0", "0 0 0", "0 1 0"),
+                        ("revolute", "0.2 0 0", "0 0 0", "1 0 0")], name="four")
+    chain = our_chain(text, "b", "tip")
+    q = np.array([0.3, -0.4, 0.9, 0.2])
+    res = MarginModel(chain, MarginSettings()).evaluate(q)
+    assert res.repeated and res.singular
+    assert abs(res.lambda_min) < 1e-12
+    np.testing.assert_allclose(res.joint_dlambda, 0.0, atol=1e-10)
+    assert np.all(res.joint_margin == 0.0)
+    assert any("4 moving joints" in note for note in res.notes)
+
+
+def test_five_joint_arm_full_rows_is_always_singular_translation_works():
+    text, base, tip = SO101.text(), SO101.base, SO101.tip
+    chain = our_chain(text, base, tip)
+    assert chain.n == 5
+    pa = PinArm(text, base, tip, chain.names)
+    qs = random_configurations(chain, np.random.default_rng(2), 3)
+    full = MarginModel(chain, MarginSettings(rows="full"))
+    assert any("5 moving joints" in n and "translation" in n for n in full.notes)
+    trans = MarginModel(chain, MarginSettings(lambda_0=1e-6, rows="translation"))
+    assert not any("rank-deficient" in n for n in trans.notes)
+    for q in qs:
+        res = full.evaluate(q)
+        assert res.singular and abs(res.lambda_min) < 1e-12
+        rt = trans.evaluate(q)
+        lam = pin_lambda_min(pa, q, "spatial", ROW_INDICES["translation"])
+        assert lam > 1e-6 and rt.lambda_min == pytest.approx(lam, rel=1e-9)
+        np.testing.assert_allclose(rt.joint_dlambda, fd_joint(pa, q, "spatial", "translation"),
+                                   atol=1e-7)
+
+
+def test_batch_equals_single_evaluations():
+    chain, _ = setup("pr2")
+    model = MarginModel(chain, MarginSettings())
+    qs = random_configurations(chain, np.random.default_rng(9), 20)
+    batch = model.evaluate_batch(qs)
+    for k, q in enumerate(qs):
+        one = model.evaluate(q)
+        assert batch.lambda_min[k] == one.lambda_min
+        np.testing.assert_array_equal(batch.joint_dlambda[k], one.joint_dlambda)
+        np.testing.assert_array_equal(batch.joint_margin[k], one.joint_margin)
+        np.testing.assert_array_equal(batch.virtual_dlambda[k], one.virtual_dlambda)
+        np.testing.assert_array_equal(batch.virtual_margin[k], one.virtual_margin)
+
+
+def test_selected_locations_only():
+    chain, _ = setup("pr2")
+    model = MarginModel(chain, MarginSettings(locations=("base", chain.names[2])))
+    res = model.evaluate(np.zeros(chain.n) + 0.3)
+    assert [a for a, _ in res.virtual_names] == ["base"] * 6 + [chain.names[2]] * 6
+    full = MarginModel(chain, MarginSettings()).evaluate(np.zeros(chain.n) + 0.3)
+    np.testing.assert_array_equal(res.virtual_dlambda, full.virtual_dlambda[np.r_[0:6, 18:24]])
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.zeros(6), "expected 7 joint positions"),
+    (np.array([0, 0, np.nan, 0, 0, 0, 0.0]), "NaN"),
+])
+def test_bad_positions_raise_one_clear_error(bad, match):
+    chain, _ = setup("pr2")
+    model = MarginModel(chain, MarginSettings())
+    with pytest.raises(ValueError, match=match):
+        model.evaluate(bad)
+    with pytest.raises(ValueError, match=match):
+        model.lambda_min(bad)
+
+
+def test_bad_settings_raise_value_error():
+    chain, _ = setup("pr2")
+    for kwargs in ({"lambda_0": -1.0}, {"lambda_0": math.nan}, {"reference": "body"},
+                   {"rows": "xyz"}):
+        with pytest.raises(ValueError):
+            MarginSettings(**kwargs)
+    with pytest.raises(ValueError, match="unknown location"):
+        MarginModel(chain, MarginSettings(locations=("nope",)))
