@@ -12,6 +12,7 @@ every other joint; its quantities are converted to our conventions as stated in 
 """
 from __future__ import annotations
 
+import functools
 import math
 import re
 import xml.etree.ElementTree as ET
@@ -310,3 +311,44 @@ def _load_case(name: str) -> tuple[str, str, str]:
         return generated_urdf(), GEN_BASE, GEN_TIP
     arm = next(a for a in ERD_ARMS + (SO101, PR2_FULL) if a.name == name)
     return arm.text(), arm.base, arm.tip
+
+
+H = 1e-6  # central-difference step of the FD helpers
+
+
+@functools.lru_cache(maxsize=None)
+def virtual_pin(name: str, location: str) -> PinArm:
+    """Pinocchio model of arm ``name`` with the six virtual joints written in at location."""
+    text, base, tip = arm_case(name)
+    chain = our_chain(text, base, tip)
+    new_text, new_tip, virt = insert_virtual_chain(text, location_link(chain, location), tip)
+    index = chain.location_index(location)
+    return PinArm(new_text, base, new_tip, chain.names[:index] + virt + chain.names[index:])
+
+
+def fd_joint_lambda(pa: PinArm, q: np.ndarray, ref: str, rows: str) -> np.ndarray:
+    """Central FD of the Pinocchio-J lambda_min in each joint."""
+    r = ROW_INDICES[rows]
+    out = np.empty(len(q))
+    for j in range(len(q)):
+        e = np.zeros(len(q))
+        e[j] = H
+        out[j] = (pin_lambda_min(pa, q + e, ref, r) - pin_lambda_min(pa, q - e, ref, r)) / (2 * H)
+    return out
+
+
+def fd_virtual_lambda(name: str, chain, q: np.ndarray, ref: str, rows: str) -> np.ndarray:
+    """Central FD of the Pinocchio-J lambda_min in every virtual joint (all locations, tx..rz)."""
+    r = ROW_INDICES[rows]
+    out = []
+    for location in chain.locations:
+        index = chain.location_index(location)
+        pa = virtual_pin(name, location)
+        real = [c for c in range(chain.n + 6) if not index <= c < index + 6]
+        base_q = np.concatenate([q[:index], np.zeros(6), q[index:]])
+        for k in range(6):
+            e = np.zeros(chain.n + 6)
+            e[index + k] = H
+            out.append((pin_lambda_min(pa, base_q + e, ref, r, real)
+                        - pin_lambda_min(pa, base_q - e, ref, r, real)) / (2 * H))
+    return np.array(out)

@@ -9,11 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from robots import (ROW_INDICES, SO101, PinArm, arm_case, insert_virtual_chain, location_link,
-                    our_chain, pin_lambda_min, random_configurations, serial_urdf)
+from robots import (ROW_INDICES, SO101, PinArm, arm_case, our_chain, pin_lambda_min,
+                    random_configurations, serial_urdf)
+from robots import fd_joint_lambda as fd_joint
+from robots import fd_virtual_lambda as fd_virtual
 from singularity_monitor.margins import MarginModel, MarginSettings
 
-H = 1e-6
 ARMS = ("pr2", "generated", "panda", "ur5", "kinova")
 
 
@@ -22,41 +23,6 @@ def setup(name: str):
     text, base, tip = arm_case(name)
     chain = our_chain(text, base, tip)
     return chain, PinArm(text, base, tip, chain.names)
-
-
-@functools.lru_cache(maxsize=None)
-def virtual_pin(name: str, location: str) -> PinArm:
-    text, base, tip = arm_case(name)
-    chain = setup(name)[0]
-    new_text, new_tip, virt = insert_virtual_chain(text, location_link(chain, location), tip)
-    index = chain.location_index(location)
-    return PinArm(new_text, base, new_tip, chain.names[:index] + virt + chain.names[index:])
-
-
-def fd_joint(pa: PinArm, q: np.ndarray, ref: str, rows: str) -> np.ndarray:
-    r = ROW_INDICES[rows]
-    out = np.empty(len(q))
-    for j in range(len(q)):
-        e = np.zeros(len(q))
-        e[j] = H
-        out[j] = (pin_lambda_min(pa, q + e, ref, r) - pin_lambda_min(pa, q - e, ref, r)) / (2 * H)
-    return out
-
-
-def fd_virtual(name: str, chain, q: np.ndarray, ref: str, rows: str) -> np.ndarray:
-    r = ROW_INDICES[rows]
-    out = []
-    for location in chain.locations:
-        index = chain.location_index(location)
-        pa = virtual_pin(name, location)
-        real = [c for c in range(chain.n + 6) if not index <= c < index + 6]
-        base_q = np.concatenate([q[:index], np.zeros(6), q[index:]])
-        for k in range(6):
-            e = np.zeros(chain.n + 6)
-            e[index + k] = H
-            out.append((pin_lambda_min(pa, base_q + e, ref, r, real)
-                        - pin_lambda_min(pa, base_q - e, ref, r, real)) / (2 * H))
-    return np.array(out)
 
 
 def expected_margin(lam: float, lam0: float, dlam: np.ndarray) -> np.ndarray:
