@@ -1,4 +1,15 @@
-"""Placeholder: implemented by its own issue."""
+"""Run the live singularity monitor node (default name: singularity_monitor).
+
+Subscribes joint_states (sensor_msgs/JointState) and the URDF (parameter robot_description, or
+the robot_description topic while that parameter is empty); publishes /diagnostics every
+publish_period and, per tick, ~/lambda_min (std_msgs/Float64), ~/joint_margins and
+~/geometry_margins (sensor_msgs/JointState: position = margin, velocity = dlambda).
+
+Parameters are ROS parameters, e.g.:
+  python -m singularity_monitor monitor --ros-args --params-file config/monitor.yaml
+  ros2 run singularity_monitor monitor --ros-args -p base_link:=torso_lift_link ...
+See docs/monitor.md. Ctrl-C stops it (exit 0).
+"""
 from __future__ import annotations
 
 import argparse
@@ -7,8 +18,21 @@ from singularity_monitor.cli import CommandError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("--no-events-executor", action="store_true",
+                        help="spin with rclpy's SingleThreadedExecutor instead of the "
+                        "(faster) experimental EventsExecutor")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise CommandError("not implemented yet")
+    from singularity_monitor.nodes import ros_util
+    from singularity_monitor.nodes.monitor import MonitorNode
+
+    def factory(context):
+        node = MonitorNode(context=context)
+        executor = ros_util.make_executor(context, events=not args.no_events_executor)
+        return node, executor
+
+    try:
+        return ros_util.run_ros_command("monitor", args.ros_args, factory)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None

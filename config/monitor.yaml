@@ -1,0 +1,20 @@
+# singularity_monitor node parameters: PR2 left arm (the paper's Sec. VI set-up).
+# ros2 run singularity_monitor monitor --ros-args --params-file config/monitor.yaml
+# The URDF comes from the robot_description topic (robot_state_publisher) while
+# robot_description below is empty; or pass it with -p robot_description:="$(cat arm.urdf)".
+/**:
+  ros__parameters:
+    robot_description: ""
+    base_link: torso_lift_link
+    tip_link: l_gripper_tool_frame
+    lambda_0: 0.01            # singular region: lambda_min(J J^T) < lambda_0 (eq. 5)
+    reference: spatial        # spatial | end_effector
+    rows: full                # full | translation | rotation
+    locations: [all]          # [all] | [none] | [base, l_shoulder_pan_joint, ...]
+    # Expected errors: a margin below them turns its diagnostics status WARN. The values are
+    # the offsets of the paper's Sec. VI (0.1 rad joint offset, 10 cm geometry offset).
+    joint_uncertainty: 0.1        # rad
+    translation_uncertainty: 0.1  # m
+    rotation_uncertainty: 0.1     # rad
+    publish_period: 1.0       # s, /diagnostics period
+    stale_timeout: 1.0        # s, inputs STALE without complete joint_states for this long

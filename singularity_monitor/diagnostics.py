@@ -1,0 +1,166 @@
+"""The monitor's diagnostic statuses as plain data (no rclpy): what goes into /diagnostics.
+
+The node converts each :class:`Status` to a ``diagnostic_msgs/DiagnosticStatus`` and publishes
+them in one ``DiagnosticArray``, following diagnostic_updater's conventions: status name
+``"<node name>: <task>"``, ``hardware_id`` = the URDF's robot name, key/value pairs of strings.
+
+Every number is written with :func:`fmt` (``repr`` of a Python float), so ``float(value)`` gives
+back exactly the float the margins core computed; an unbounded margin is ``"inf"``.
+
+Levels (same values as the ``DiagnosticStatus`` constants):
+
+* ``lambda_min``: ERROR when any tick of the window was inside the singular region
+  D = {0 <= lambda_min < lambda_0} (eq. 5), OK otherwise, STALE when the window has no tick.
+* ``joint margins`` (Theorem 1, eq. 9) / ``geometry margins`` (Theorem 2, eq. 14): WARN when
+  a margin of the window fell below the user's stated uncertainty (the bound is not met: the
+  real robot may be singular), OK otherwise, STALE when the window has no tick.
+* ``inputs``: ERROR for an unusable URDF/chain (the message says why), STALE when no complete
+  joint_states arrived within stale_timeout, WARN for rejected or incomplete joint_states.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+OK = 0
+WARN = 1
+ERROR = 2
+STALE = 3
+
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+
+#: Task names; the full status name is "<node name>: <task>".
+LAMBDA_MIN = "lambda_min"
+JOINT_MARGINS = "joint margins"
+GEOMETRY_MARGINS = "geometry margins"
+INPUTS = "inputs"
+
+
+@dataclass(frozen=True)
+class Status:
+    """One DiagnosticStatus: level, name, message, hardware_id and (key, value) strings."""
+
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: tuple[tuple[str, str], ...] = ()
+
+    def value(self, key: str) -> str:
+        """The value of ``key`` (KeyError when absent)."""
+        for k, v in self.values:
+            if k == key:
+                return v
+        raise KeyError(key)
+
+    def as_dict(self) -> dict[str, str]:
+        return dict(self.values)
+
+
+def fmt(x: float) -> str:
+    """A float as a string that ``float()`` parses back exactly ('inf' when unbounded)."""
+    return repr(float(x))
+
+
+def status_name(node_name: str, task: str) -> str:
+    """diagnostic_updater's naming: '<node name>: <task>'."""
+    return f"{node_name}: {task}"
+
+
+def lambda_min_status(node_name: str, hardware_id: str, latest: float | None, lambda_0: float,
+                      window_min: float, ticks: int, singular_ticks: int) -> Status:
+    """The ``lambda_min`` status: latest lambda_min, lambda_0 and the window's minimum.
+
+    ``window_min`` is the smallest lambda_min of the ``ticks`` ticks since the previous
+    publish, so a dip into D (eq. 5) between two publishes is never lost.
+    """
+    name = status_name(node_name, LAMBDA_MIN)
+    values = [("lambda_min", fmt(latest) if latest is not None else ""),
+              ("lambda_0", fmt(lambda_0)),
+              ("window_min", fmt(window_min) if ticks else ""),
+              ("ticks", str(int(ticks)))]
+    if ticks == 0:
+        level, message = STALE, "no tick since the previous publish"
+    elif singular_ticks:
+        level = ERROR
+        message = (f"inside the singular region in {singular_ticks} of {ticks} ticks "
+                   f"(window_min {window_min:.6g} < lambda_0 {lambda_0:.6g})")
+    else:
+        level = OK
+        message = f"outside the singular region (window_min {window_min:.6g})"
+    return Status(level, name, message, hardware_id, tuple(values))
+
+
+def margins_status(node_name: str, task: str, hardware_id: str, names: Sequence[str],
+                   margins: np.ndarray | None, dlambda: np.ndarray | None,
+                   window_min: np.ndarray, uncertainty: np.ndarray, units: Sequence[str],
+                   ticks: int) -> Status:
+    """``joint margins`` (Theorem 1) or ``geometry margins`` (Theorem 2).
+
+    Keys: one per element (``names``) with the latest margin, and ``dlambda/<name>``.
+    The level is WARN when ``window_min[k] < uncertainty[k]`` for some element k.
+    """
+    values: list[tuple[str, str]] = []
+    if margins is not None and dlambda is not None:
+        values += [(n, fmt(v)) for n, v in zip(names, margins)]
+        values += [(f"dlambda/{n}", fmt(v)) for n, v in zip(names, dlambda)]
+    full = status_name(node_name, task)
+    if ticks == 0:
+        return Status(STALE, full, "no tick since the previous publish", hardware_id,
+                      tuple(values))
+    below = np.flatnonzero(window_min < uncertainty)
+    if below.size:
+        worst = int(below[np.argmin(window_min[below] - uncertainty[below])])
+        message = (f"{below.size} margin(s) fell below the stated uncertainty; worst "
+                   f"{names[worst]}: {window_min[worst]:.4g} < {uncertainty[worst]:.4g} "
+                   f"{units[worst]}")
+        return Status(WARN, full, message, hardware_id, tuple(values))
+    if len(window_min) == 0:
+        return Status(OK, full, "no elements", hardware_id, tuple(values))
+    k = int(np.argmin(window_min))
+    if math.isinf(window_min[k]):
+        message = "all margins unbounded"
+    else:
+        message = (f"bounds met; smallest margin in the window {names[k]}: "
+                   f"{window_min[k]:.4g} {units[k]}")
+    return Status(OK, full, message, hardware_id, tuple(values))
+
+
+def inputs_status(node_name: str, hardware_id: str, *, model_error: str | None,
+                  model: str | None, stale: bool, stale_for: float | None, stale_timeout: float,
+                  problems: Mapping[str, int], missing: Sequence[str],
+                  counts: Mapping[str, int]) -> Status:
+    """``inputs``: URDF/chain, joint_states freshness and validity.
+
+    ``problems``: rejection reason -> count in the window; ``missing``: chain joints never
+    received yet; ``counts``: extra integer keys (messages, ticks, ...).
+    Level: ERROR (model_error) > STALE > WARN (problems or missing) > OK.
+    """
+    parts: list[str] = []
+    level = OK
+    if model_error:
+        level = ERROR
+        parts.append(model_error)
+    if stale:
+        level = max(level, STALE) if level != ERROR else ERROR
+        age = "never" if stale_for is None else f"for {stale_for:.3g} s"
+        parts.append(f"no complete joint_states {age} (stale_timeout {stale_timeout:g} s)")
+    if missing:
+        level = level if level != OK else WARN
+        parts.append(f"joint_states lack joint(s): {', '.join(missing)}")
+    for reason, count in problems.items():
+        level = level if level != OK else WARN
+        parts.append(f"{count} joint_states rejected: {reason}")
+    values = [("model", model or ""), ("model_error", model_error or "")]
+    values += [(k, str(int(v))) for k, v in counts.items()]
+    values.append(("missing_joints", ",".join(missing)))
+    message = "; ".join(parts) if parts else "URDF and joint_states OK"
+    return Status(level, status_name(node_name, INPUTS), message, hardware_id, tuple(values))
+
+
+__all__ = ["ERROR", "GEOMETRY_MARGINS", "INPUTS", "JOINT_MARGINS", "LAMBDA_MIN", "LEVEL_NAMES",
+           "OK", "STALE", "Status", "WARN", "fmt", "inputs_status", "lambda_min_status",
+           "margins_status", "status_name"]

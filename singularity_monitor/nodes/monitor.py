@@ -1,0 +1,276 @@
+"""The live singularity monitor node: joint_states in, lambda_min and margins out.
+
+A thin rclpy adapter around :class:`singularity_monitor.monitor_core.MonitorState` (merging,
+validation, window) and :mod:`singularity_monitor.diagnostics` (statuses); the numbers come
+from :class:`singularity_monitor.margins.MarginModel` only (lambda_min of eq. 5, Theorem 1
+eq. 9, Theorem 2 eq. 14).
+
+Construct in-process (sharing a Context and an executor with other nodes)::
+
+    node = MonitorNode(context=ctx, node_name="singularity_monitor",
+                       parameter_overrides=[Parameter("robot_description", value=urdf), ...])
+    executor.add_node(node)
+
+Subscribes: ``joint_states`` (sensor_msgs/JointState, best effort: matches reliable and
+best-effort publishers), ``robot_description`` (std_msgs/String, reliable + transient_local,
+only while the robot_description parameter is empty).
+Publishes: ``/diagnostics`` (every publish_period), and per tick ``~/lambda_min``
+(std_msgs/Float64), ``~/joint_margins`` and ``~/geometry_margins`` (sensor_msgs/JointState:
+name = element, position = margin, velocity = dlambda, header.stamp = the source joint_states
+stamp). See docs/monitor.md.
+"""
+from __future__ import annotations
+
+import array
+import time
+from typing import Iterable, Optional
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, String
+
+from singularity_monitor.diagnostics import Status
+from singularity_monitor.monitor_core import DEFAULT_NODE_NAME, MonitorConfig, MonitorState
+from singularity_monitor.nodes import ros_util as U
+
+#: Parameters whose change rebuilds the model.
+MODEL_PARAMETERS = ("base_link", "tip_link", "lambda_0", "reference", "rows", "locations")
+LOG_THROTTLE_S = 5.0
+
+JOINT_STATES_TOPIC = "joint_states"
+ROBOT_DESCRIPTION_TOPIC = "robot_description"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+LAMBDA_MIN_TOPIC = "~/lambda_min"
+JOINT_MARGINS_TOPIC = "~/joint_margins"
+GEOMETRY_MARGINS_TOPIC = "~/geometry_margins"
+
+
+def _descriptors() -> dict:
+    f, s = U.float_descriptor, U.string_descriptor
+    return {
+        "robot_description": ("", s("URDF XML of the robot; empty: subscribe to the "
+                                    "robot_description topic (robot_state_publisher)")),
+        "base_link": ("", s("first link of the monitored chain")),
+        "tip_link": ("", s("last link of the monitored chain (tool frame)")),
+        "lambda_0": (0.01, f("singular region threshold: lambda_min(J J^T) < lambda_0 (eq. 5)",
+                             0.0, 1e6)),
+        "reference": ("spatial", s("Jacobian reference: spatial (the paper's J) or "
+                                   "end_effector (tool-origin velocity in base axes)",
+                                   ("spatial", "end_effector"))),
+        "rows": ("full", s("task rows of J", ("full", "translation", "rotation"))),
+        "locations": (["all"], U.string_array_descriptor(
+            "geometry-uncertainty locations (Theorem 2): 'all', 'none', or 'base' and joint "
+            "names (uncertainty after that joint)", "['all'] | ['none'] | names")),
+        "joint_uncertainty": (0.0, f("expected joint error; joint margins below it WARN "
+                                     "(prismatic joints use translation_uncertainty)",
+                                     0.0, 1e6, "rad")),
+        "translation_uncertainty": (0.0, f("expected geometry translation error; t* margins "
+                                           "below it WARN", 0.0, 1e6, "m")),
+        "rotation_uncertainty": (0.0, f("expected geometry rotation error; r* margins below it "
+                                        "WARN", 0.0, 1e6, "rad")),
+        "publish_period": (1.0, f("/diagnostics period", 0.001, 3600.0, "s")),
+        "stale_timeout": (1.0, f("inputs STALE when no complete joint_states for this long",
+                                 0.001, 3600.0, "s")),
+    }
+
+
+def _joint_state_out(names: Iterable[str]) -> tuple[JointState, np.ndarray, np.ndarray]:
+    """A preallocated JointState and numpy views on its position / velocity buffers."""
+    names = list(names)
+    msg = JointState()
+    msg.name = names
+    pos, vel = array.array("d", [0.0] * len(names)), array.array("d", [0.0] * len(names))
+    msg.position, msg.velocity = pos, vel
+    return msg, np.frombuffer(pos, dtype=np.float64), np.frombuffer(vel, dtype=np.float64)
+
+
+class MonitorNode(Node):
+    """The ``singularity_monitor`` node. ValueError for parameter overrides of a wrong type or
+    out of range (the message names the parameter)."""
+
+    def __init__(self, node_name: str = DEFAULT_NODE_NAME, *, context=None,
+                 namespace: Optional[str] = None,
+                 parameter_overrides: Optional[list[Parameter]] = None, **node_kwargs):
+        super().__init__(node_name, context=context, namespace=namespace,
+                         parameter_overrides=parameter_overrides, **node_kwargs)
+        self._log = self.get_logger()
+        for name, (default, descriptor) in _descriptors().items():
+            try:
+                self.declare_parameter(name, default, descriptor)
+            except ParameterException as exc:
+                self.destroy_node()
+                raise ValueError(f"parameter {name}: {exc}") from None
+        self._urdf_param = self.get_parameter("robot_description").value
+        config = self._config_from(self._params())
+        try:
+            config.check()
+        except ValueError as exc:
+            self.destroy_node()
+            raise ValueError(str(exc)) from None
+        self.state = MonitorState(config, node_name=self.get_name(), now=time.monotonic())
+
+        self._pub_lambda = self.create_publisher(Float64, LAMBDA_MIN_TOPIC, U.TICK_QOS)
+        self._pub_joint = self.create_publisher(JointState, JOINT_MARGINS_TOPIC, U.TICK_QOS)
+        self._pub_geometry = self.create_publisher(JointState, GEOMETRY_MARGINS_TOPIC, U.TICK_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                               U.DIAGNOSTICS_QOS)
+        self._lambda_msg = Float64()
+        self._out_model = None
+        self._prepare_outputs()
+
+        self._urdf_sub = None
+        if self._urdf_param:
+            self._apply_urdf(self._urdf_param)
+        else:
+            self._subscribe_urdf()
+        self._js_sub = self.create_subscription(JointState, JOINT_STATES_TOPIC,
+                                                self._on_joint_state, U.JOINT_STATES_QOS)
+        self._timer = self.create_timer(config.publish_period, self._publish_diagnostics)
+        self._pending: Optional[tuple] = None
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+    # -- parameters --------------------------------------------------------------------------
+    def _params(self) -> dict:
+        return {n: self.get_parameter(n).value for n in _descriptors()}
+
+    @staticmethod
+    def _config_from(values: dict) -> MonitorConfig:
+        return MonitorConfig(
+            base_link=values["base_link"], tip_link=values["tip_link"],
+            lambda_0=float(values["lambda_0"]), reference=values["reference"],
+            rows=values["rows"], locations=tuple(values["locations"] or ()),
+            joint_uncertainty=float(values["joint_uncertainty"]),
+            translation_uncertainty=float(values["translation_uncertainty"]),
+            rotation_uncertainty=float(values["rotation_uncertainty"]),
+            publish_period=float(values["publish_period"]),
+            stale_timeout=float(values["stale_timeout"]))
+
+    def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse a bad change with a reason: the new model is built here, applied after."""
+        values = self._params()
+        values.update({p.name: p.value for p in params})
+        changed = {p.name for p in params}
+        try:
+            config = self._config_from(values)
+            urdf = values["robot_description"] if "robot_description" in changed else None
+            model = None
+            if changed & set(MODEL_PARAMETERS) or urdf:
+                model = self.state.candidate(config, urdf or None)
+            else:
+                config.check()
+        except (ValueError, TypeError) as exc:
+            self._pending = None
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending = (config, model, changed, values["robot_description"])
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params: list[Parameter]) -> None:
+        if self._pending is None:
+            return
+        config, model, changed, urdf = self._pending
+        self._pending = None
+        old_period = self.state.config.publish_period
+        if "robot_description" in changed:
+            self._urdf_param = urdf
+            if urdf:
+                self._unsubscribe_urdf()
+                self.state.config = config
+                self._apply_urdf(urdf)
+            else:
+                self._subscribe_urdf()
+        if changed & set(MODEL_PARAMETERS) and not ("robot_description" in changed and urdf):
+            error = self.state.set_config(config, model)
+            if error:
+                self._log.error(error)
+        else:
+            self.state.update_uncertainty(config)
+        if config.publish_period != old_period:
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(config.publish_period, self._publish_diagnostics)
+        self._log.info(f"parameters updated: {', '.join(sorted(changed))}")
+
+    # -- URDF --------------------------------------------------------------------------------
+    def _subscribe_urdf(self) -> None:
+        if self._urdf_sub is None:
+            self._urdf_sub = self.create_subscription(String, ROBOT_DESCRIPTION_TOPIC,
+                                                      self._on_robot_description,
+                                                      U.ROBOT_DESCRIPTION_QOS)
+
+    def _unsubscribe_urdf(self) -> None:
+        if self._urdf_sub is not None:
+            self.destroy_subscription(self._urdf_sub)
+            self._urdf_sub = None
+
+    def _on_robot_description(self, msg: String) -> None:
+        self._apply_urdf(msg.data)
+
+    def _apply_urdf(self, text: str) -> None:
+        error = self.state.set_robot_description(text)
+        if error:
+            self._log.error(error, throttle_duration_sec=LOG_THROTTLE_S)
+        else:
+            c = self.state.model.chain
+            self._log.info(f"model: {self.state.robot_name} {c.base_link} -> {c.tip_link}, "
+                           f"{len(self.state.model.joint_names)} joints, "
+                           f"{len(self.state.model.virtual_names)} virtual joints")
+            for note in self.state.model.notes:
+                self._log.warning(note)
+
+    # -- per tick ----------------------------------------------------------------------------
+    def _prepare_outputs(self) -> None:
+        model = self.state.model
+        self._out_model = model
+        joints = model.joint_names if model is not None else ()
+        self._joint_msg, self._joint_pos, self._joint_vel = _joint_state_out(joints)
+        self._geom_msg, self._geom_pos, self._geom_vel = _joint_state_out(
+            self.state.virtual_keys if model is not None else ())
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        state = self.state
+        m = state.on_joint_state(msg.name, msg.position, time.monotonic())
+        if m is None:
+            if state.rejected is not None:
+                self._log.warning(f"joint_states rejected: {state.rejected}",
+                                  throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        if state.model is not self._out_model:
+            self._prepare_outputs()
+        self._lambda_msg.data = m.lambda_min
+        self._pub_lambda.publish(self._lambda_msg)
+        stamp = msg.header.stamp
+        jm = self._joint_msg
+        jm.header.stamp = stamp
+        self._joint_pos[:] = m.joint_margin
+        self._joint_vel[:] = m.joint_dlambda
+        self._pub_joint.publish(jm)
+        gm = self._geom_msg
+        gm.header.stamp = stamp
+        self._geom_pos[:] = m.virtual_margin
+        self._geom_vel[:] = m.virtual_dlambda
+        self._pub_geometry.publish(gm)
+
+    # -- diagnostics -------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        statuses = self.state.take_statuses(time.monotonic())
+        out = DiagnosticArray()
+        out.header.stamp = self.get_clock().now().to_msg()
+        out.status = [to_msg(s) for s in statuses]
+        self._pub_diag.publish(out)
+
+
+def to_msg(status: Status) -> DiagnosticStatus:
+    """Plain :class:`~singularity_monitor.diagnostics.Status` -> diagnostic_msgs."""
+    return DiagnosticStatus(level=bytes([status.level]), name=status.name,
+                            message=status.message, hardware_id=status.hardware_id,
+                            values=[KeyValue(key=k, value=v) for k, v in status.values])
+
+
+__all__ = ["DIAGNOSTICS_TOPIC", "GEOMETRY_MARGINS_TOPIC", "JOINT_MARGINS_TOPIC",
+           "JOINT_STATES_TOPIC", "LAMBDA_MIN_TOPIC", "MonitorNode", "ROBOT_DESCRIPTION_TOPIC",
+           "to_msg"]
