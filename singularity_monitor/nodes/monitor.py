@@ -84,8 +84,9 @@ def _joint_state_out(names: Iterable[str]) -> tuple[JointState, np.ndarray, np.n
     names = list(names)
     msg = JointState()
     msg.name = names
-    pos, vel = array.array("d", [0.0] * len(names)), array.array("d", [0.0] * len(names))
-    msg.position, msg.velocity = pos, vel
+    msg.position = array.array("d", [0.0] * len(names))
+    msg.velocity = array.array("d", [0.0] * len(names))
+    pos, vel = msg.position, msg.velocity  # the stored arrays (the setter may copy)
     return msg, np.frombuffer(pos, dtype=np.float64), np.frombuffer(vel, dtype=np.float64)
 
 
