@@ -106,15 +106,15 @@ class Chain:
 
     @property
     def locations(self) -> list[str]:
-        """Every place an uncertainty chain can sit: the base, then after each joint."""
-        return [BASE] + self.names
+        """Every place an uncertainty chain can sit: the base, then after each real joint."""
+        return [BASE] + self.real_names
 
     def location_index(self, location: str) -> int:
-        """0 for the base, i for 'after joint i' (1-based position along the chain)."""
+        """0 for the base, i for 'after joint i' (1-based column position along the chain,
+        counting any virtual joints of an augmented chain)."""
         if location == BASE:
             return 0
-        try:
-            return self.real_names.index(location) + 1
-        except ValueError:
+        if location not in self.real_names:
             raise ValueError(f"unknown location {location!r}: use 'base' or one of the chain's "
-                             f"joints {', '.join(self.names)}") from None
+                             f"joints {', '.join(self.real_names)}")
+        return self.names.index(location) + 1
