@@ -210,3 +210,40 @@ def test_bad_settings_raise_value_error():
             MarginSettings(**kwargs)
     with pytest.raises(ValueError, match="unknown location"):
         MarginModel(chain, MarginSettings(locations=("nope",)))
+
+
+@pytest.mark.parametrize("ref", ("spatial", "end_effector"))
+def test_virtual_dlambda_matches_fd_on_the_augmented_chain(ref):
+    """Same check through the package's own augmented chain (eq. 16): a MarginModel on it,
+    lambda_min (checked against Pinocchio above) differenced in each virtual joint."""
+    chain, _ = setup("generated")
+    q = random_configurations(chain, np.random.default_rng(17), 1)[0]
+    res = MarginModel(chain, MarginSettings(reference=ref)).evaluate(q)
+    fd = []
+    for location in chain.locations:
+        index = chain.location_index(location)
+        aug = MarginModel(chain.with_uncertainty_chain(location), MarginSettings(reference=ref))
+        q_aug = np.concatenate([q[:index], np.zeros(6), q[index:]])
+        for k in range(6):
+            e = np.zeros(aug.n)
+            e[index + k] = 1e-6
+            fd.append((aug.lambda_min(q_aug + e) - aug.lambda_min(q_aug - e)) / 2e-6)
+    np.testing.assert_allclose(res.virtual_dlambda, fd, atol=1e-6)
+
+
+def test_margin_model_on_an_augmented_chain_keeps_real_locations():
+    """At alpha = 0 the augmented chain is the chain: its margins (locations = the real joints,
+    at their column positions) equal the plain chain's."""
+    chain, _ = setup("pr2")
+    q = random_configurations(chain, np.random.default_rng(23), 1)[0]
+    plain = MarginModel(chain, MarginSettings()).evaluate(q)
+    for location in ("base", chain.names[2]):
+        index = chain.location_index(location)
+        aug_chain = chain.with_uncertainty_chain(location)
+        assert aug_chain.locations == chain.locations
+        model = MarginModel(aug_chain, MarginSettings())
+        res = model.evaluate(np.concatenate([q[:index], np.zeros(6), q[index:]]))
+        assert res.joint_names == plain.joint_names
+        np.testing.assert_allclose(res.lambda_min, plain.lambda_min, rtol=1e-12)
+        np.testing.assert_allclose(res.joint_dlambda, plain.joint_dlambda, atol=1e-12)
+        np.testing.assert_allclose(res.virtual_dlambda, plain.virtual_dlambda, atol=1e-12)
