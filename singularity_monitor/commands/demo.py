@@ -1,14 +1,39 @@
-"""Placeholder: implemented by its own issue."""
+"""Run the tracer and the monitor in one process on the PR2 left arm for one period of the
+default curve (config/tracer.yaml), record bags/demo (replacing an earlier one) and print a
+summary: lambda_min min/max, the bottleneck joint and virtual joint with their smallest
+margins, ticks and messages dropped (must be 0).
+
+The tracer is stepped in lock-step with the monitor (one simulated 1/rate s step per monitor
+tick), so the demo runs faster than real time. Exit 0; 1 if a message was dropped or a QP step
+was not solved; 2 on bad input. Tracer parameters can be changed with --ros-args, e.g.
+  python -m singularity_monitor demo --ros-args -p "joint_offsets:=[0.,0.,0.,0.1,0.,0.,0.]"
+See docs/tracer.md.
+"""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from singularity_monitor.cli import CommandError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("--out", metavar="DIR", type=Path, default=None,
+                        help="bag directory to record (replaced; default bags/demo)")
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--duration", type=float, metavar="S", default=None,
+                       help="simulated seconds to run (default: one period of the curve)")
+    group.add_argument("--period-fraction", type=float, metavar="F", default=1.0,
+                       help="run this fraction of the curve's period (default 1)")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise CommandError("not implemented yet")
+    from singularity_monitor.demo import DEFAULT_OUT, format_table, run_demo
+
+    try:
+        result = run_demo(args.out or DEFAULT_OUT, duration=args.duration,
+                          period_fraction=args.period_fraction, ros_args=args.ros_args)
+    except (ValueError, RuntimeError) as exc:
+        raise CommandError(str(exc)) from None
+    print(format_table(result))
+    return 0 if result.total_dropped == 0 and result.unsolved == 0 else 1

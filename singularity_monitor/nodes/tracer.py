@@ -119,6 +119,7 @@ class TracerNode(Node):
         self._target.header.frame_id = self.chain.base_link
         self._t0_ns: Optional[int] = None
         self.last: Optional[StepResult] = None
+        self.errors: list[float] = []   # |p(theta) - p_target| at the start of every step
         self.done = False
         self._pub_urdf.publish(String(data=self.urdf_text))
         self.published["robot_description"] += 1
@@ -248,6 +249,7 @@ class TracerNode(Node):
         self.published["joint_states"] += 1
         self.published["target"] += 1
         self.last = r
+        self.errors.append(r.error)
         if self.max_steps and self.tracer.steps >= self.max_steps:
             self.done = True
             if self._timer is not None:
