@@ -1,14 +1,94 @@
-"""Placeholder: implemented by its own issue."""
+"""Recompute lambda_min and every margin (Theorems 1 and 2) for each joint_states tick of a
+recorded rosbag2 MCAP bag (a bag directory or a single .mcap), without a ROS runtime.
+
+Writes OUT/margins.csv (one row per tick), OUT/summary.json (smallest lambda_min and margins
+and when, bottlenecks, skipped ticks, truncation) and PNG plots (Figs. 7-12 style). The URDF is
+the recorded robot_description unless --urdf is given; base/tip default to the PR2 left arm's
+when the robot is the PR2 left arm.
+
+Example:
+  python -m singularity_monitor replay bags/reference --out replay_out
+"""
 from __future__ import annotations
 
 import argparse
+import sys
 
 from singularity_monitor.cli import CommandError
+from singularity_monitor.commands.common import add_model_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    add_bag_arguments(parser)
+    parser.add_argument("--out", default="replay_out", metavar="DIR",
+                        help="output directory (default: ./replay_out)")
+    parser.add_argument("--plot-location", action="append", metavar="LOC",
+                        help="location for the geometry plots (repeatable; default: the "
+                        "bottleneck virtual joint's)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument("--progress", action="store_true",
+                        help="show a progress bar on stderr even when it is not a terminal")
+
+
+def add_bag_arguments(parser: argparse.ArgumentParser, optional_bag: bool = False) -> None:
+    if optional_bag:
+        parser.add_argument("bag", nargs="?", metavar="BAG",
+                            help="bag directory or .mcap file (default: the reference bag)")
+    else:
+        parser.add_argument("bag", metavar="BAG", help="bag directory or .mcap file")
+    add_model_arguments(parser, urdf_help="URDF file (default: the bag's robot_description)")
+    parser.add_argument("--joint-states", metavar="TOPIC",
+                        help="JointState topic (default: /joint_states or the only one)")
+
+
+def model_factory(args: argparse.Namespace):
+    """urdf_text (from the bag, or None with --urdf) -> MarginModel, via build_model."""
+    from singularity_monitor import resources
+    from singularity_monitor.commands.common import build_model
+    from singularity_monitor.urdf import UrdfError, load_urdf
+
+    def make(urdf_text):
+        ns = argparse.Namespace(**vars(args))
+        if (ns.base is None or ns.tip is None) and urdf_text is not None:
+            try:
+                name = load_urdf(urdf_text).name
+            except UrdfError as exc:
+                raise CommandError(f"recorded robot_description: {exc}") from None
+            if name == "pr2_left_arm":
+                d = resources.pr2_defaults()
+                ns.base = ns.base or d["base_link"]
+                ns.tip = ns.tip or d["tip_link"]
+            else:
+                raise CommandError(f"the recorded robot is {name!r}: pass --base and --tip")
+        if ns.urdf is None and urdf_text is None:
+            raise CommandError("no URDF: pass --urdf")
+        return build_model(ns, urdf_text)
+
+    return make
 
 
 def run(args: argparse.Namespace) -> int:
-    raise CommandError("not implemented yet")
+    from singularity_monitor.replay import ReplayError, replay
+
+    try:
+        result = replay(args.bag, args.out, model_factory(args), urdf_given=args.urdf is not None,
+                        joint_states_topic=args.joint_states,
+                        progress=args.progress or sys.stderr.isatty(),
+                        plot_locations=args.plot_location, plots=not args.no_plots)
+    except ReplayError as exc:
+        raise CommandError(str(exc)) from None
+    s = result.summary
+    lam = s["lambda_min"]
+    print(f"{s['ticks']} ticks from {s['messages']} {s['joint_states_topic']} messages"
+          f" ({s['skipped']['nonfinite_ticks']} non-finite skipped) -> {result.out_dir}")
+    print(f"smallest lambda_min {lam['min']:.6g} at t = {lam['t']:.3f} s "
+          f"(lambda_0 = {s['lambda_0']:g}; {lam['singular_ticks']} ticks in the singular region)")
+    for key, label in (("bottleneck_joint", "bottleneck joint"),
+                       ("bottleneck_virtual_joint", "bottleneck geometry error")):
+        b = s[key]
+        if b:
+            print(f"{label}: {b['name']} margin {b['margin']:.6g} at t = {b['t']:.3f} s")
+    for note in s["notes"]:
+        print(f"note: {note}")
+    print("files: " + ", ".join(result.files))
+    return 0

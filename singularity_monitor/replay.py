@@ -1,0 +1,806 @@
+"""Offline replay: stream a bag's joint_states through the batched core, like the live monitor.
+
+ROS-free (no rclpy). The pipeline, all streaming (memory does not grow with the bag's length):
+
+1. :class:`~singularity_monitor.bag.BagReader` yields the raw CDR of ``joint_states`` (and the
+   first ``robot_description``, which gives the URDF unless the caller brings one).
+2. :func:`decode_joint_state` reads stamp, names and positions straight from the CDR bytes
+   (struct + numpy; the name list is cached while it repeats).
+3. :func:`merge_joint_states` merges messages by name like the live monitor: a message updates
+   the chain joints it names (extra joints are ignored); it is a *tick* when it names at least
+   one chain joint and leaves every chain joint known. A message whose chain-joint positions
+   are not all finite is skipped (not merged) and counted; so are messages whose position list
+   does not match their name list.
+4. :meth:`MarginModel.evaluate_batch` computes lambda_min, lambda'_j and gamma_theta_j (eq. 9,
+   11), lambda~'_alpha and gamma_alpha (eq. 14-16) for a block of ticks; the block is written to
+   ``margins.csv`` (:mod:`singularity_monitor.fastcsv`) and folded into running minima.
+
+:func:`replay` writes margins.csv, summary.json and the plots; :func:`read_trajectory` gives the
+whole trajectory as arrays (validate). Errors are :class:`ReplayError` with one line.
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator, Optional
+
+import numba as nb
+import numpy as np
+
+from singularity_monitor.bag import BagError, BagReader
+from singularity_monitor.margins import MarginModel
+
+__all__ = [
+    "JOINT_STATE_TYPE", "ReplayError", "ReplayResult", "Trajectory", "Skipped",
+    "decode_joint_state", "csv_columns", "read_trajectory", "replay", "merge_joint_states",
+]
+
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+STRING_TYPE = "std_msgs/msg/String"
+BLOCK = 32768  # ticks per evaluate_batch / CSV block
+MAX_PENDING = 200_000  # joint_states held back while waiting for a later robot_description
+
+ModelFactory = Callable[[Optional[str]], MarginModel]
+
+
+class ReplayError(Exception):
+    """Bad input for replay/validate; the message is one line meant for the user."""
+
+
+# --------------------------------------------------------------------------------------------
+# JointState CDR decoding
+# --------------------------------------------------------------------------------------------
+
+_HEAD = struct.Struct("<iII")  # stamp.sec, stamp.nanosec, frame_id length (after the 4-byte
+_U32 = struct.Struct("<I")     # encapsulation header; CDR alignment is relative to byte 4)
+
+
+class _NameCache:
+    """names-region bytes -> (list id, names); the last hit is tried first."""
+
+    def __init__(self) -> None:
+        self.ids: dict[bytes, int] = {}
+        self.names: list[tuple[str, ...]] = []
+        self.last: bytes = b"\x00"
+        self.last_id = -1
+
+
+def _parse_names(data: bytes, p: int) -> tuple[tuple[str, ...], int]:
+    count = _U32.unpack_from(data, p)[0]
+    if count > (len(data) - p) // 5:
+        raise ValueError("name count exceeds the message size")
+    q = p + 4
+    out = []
+    for _ in range(count):
+        q = (q + 3) & ~3
+        length = _U32.unpack_from(data, q)[0]
+        if length == 0 or q + 4 + length > len(data):
+            raise ValueError("name string runs past the message end")
+        out.append(data[q + 4:q + 3 + length].decode("utf-8"))
+        q += 4 + length
+    return tuple(out), (q + 3) & ~3
+
+
+def decode_joint_state(data: bytes, cache: Optional[_NameCache] = None
+                       ) -> tuple[int, tuple[str, ...], np.ndarray]:
+    """(header stamp in ns, names, positions) of a CDR-encoded sensor_msgs/JointState.
+
+    Raises ValueError for bytes that are not a little-endian JointState."""
+    cache = cache if cache is not None else _NameCache()
+    lid, stamp, raw = _decode(data, cache)
+    return stamp, cache.names[lid], np.frombuffer(raw, dtype="<f8")
+
+
+def _decode(data: bytes, cache: _NameCache) -> tuple[int, int, bytes]:
+    """(name list id, stamp ns, positions bytes)."""
+    if len(data) < 24 or data[1] != 1:
+        raise ValueError("not a little-endian CDR JointState" if len(data) >= 24
+                         else "message too short for a JointState")
+    sec, nsec, flen = _HEAD.unpack_from(data, 4)
+    p = (16 + flen + 3) & ~3
+    key = cache.last
+    if data.startswith(key, p):
+        lid, q = cache.last_id, p + len(key)
+    else:
+        names, q = _parse_names(data, p)
+        key = data[p:q]
+        lid = cache.ids.get(key)
+        if lid is None:
+            lid = len(cache.names)
+            cache.ids[key] = lid
+            cache.names.append(names)
+        cache.last, cache.last_id = key, lid
+    count = _U32.unpack_from(data, q)[0]
+    q += 4
+    if count:
+        q = 4 + ((q - 4 + 7) & ~7)
+    if q + 8 * count > len(data):
+        raise ValueError("position array runs past the message end")
+    return lid, sec * 1_000_000_000 + nsec, data[q:q + 8 * count]
+
+
+# --------------------------------------------------------------------------------------------
+# Merging by name (compiled: the per-message work of a block runs in one call)
+# --------------------------------------------------------------------------------------------
+
+TICK, INCOMPLETE, NONFINITE, NO_CHAIN_JOINT, MALFORMED = 0, 1, 2, 3, 4
+
+
+@nb.njit(cache=True)
+def _merge_kernel(lids, starts, counts, flat, maps, map_len, state, known, n_known, out_q,
+                  status):
+    n = state.shape[0]
+    rows = 0
+    for i in range(lids.shape[0]):
+        lid = lids[i]
+        if lid < 0 or counts[i] != map_len[lid]:
+            status[i] = MALFORMED
+            continue
+        s = starts[i]
+        touched = False
+        bad = False
+        for k in range(counts[i]):
+            j = maps[lid, k]
+            if j >= 0:
+                touched = True
+                v = flat[s + k]
+                if not np.isfinite(v):
+                    bad = True
+        if not touched:
+            status[i] = NO_CHAIN_JOINT
+            continue
+        if bad:
+            status[i] = NONFINITE
+            continue
+        for k in range(counts[i]):
+            j = maps[lid, k]
+            if j >= 0:
+                state[j] = flat[s + k]
+                if not known[j]:
+                    known[j] = True
+                    n_known[0] += 1
+        if n_known[0] == n:
+            out_q[rows, :] = state
+            rows += 1
+            status[i] = TICK
+        else:
+            status[i] = INCOMPLETE
+    return rows
+
+
+class _Merger:
+    """Per-name-list index maps plus the running configuration (see module doc, step 3)."""
+
+    def __init__(self, joint_names: list[str], cache: _NameCache):
+        self.index = {name: k for k, name in enumerate(joint_names)}
+        self.cache = cache
+        self.n = len(joint_names)
+        self.maps = np.full((0, 0), -1, dtype=np.int64)
+        self.map_len = np.zeros(0, dtype=np.int64)
+        self.state = np.zeros(self.n)
+        self.known = np.zeros(self.n, dtype=np.bool_)
+        self.n_known = np.zeros(1, dtype=np.int64)
+        self.extra: set[str] = set()
+        self.seen: set[str] = set()
+
+    def _sync_maps(self) -> None:
+        lists = self.cache.names
+        if len(lists) == len(self.map_len):
+            return
+        width = max(len(n) for n in lists) if lists else 0
+        maps = np.full((len(lists), max(width, 1)), -1, dtype=np.int64)
+        for lid, names in enumerate(lists):
+            for k, name in enumerate(names):
+                j = self.index.get(name, -1)
+                maps[lid, k] = j
+                (self.seen if j >= 0 else self.extra).add(name)
+        self.maps, self.map_len = maps, np.array([len(n) for n in lists], dtype=np.int64)
+
+    def merge(self, lids: np.ndarray, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+        """(configurations of the ticks (T, n), status per message)."""
+        self._sync_maps()
+        counts = np.array([len(r) >> 3 for r in raws], dtype=np.int64)
+        starts = np.zeros(len(raws), dtype=np.int64)
+        np.cumsum(counts[:-1], out=starts[1:])
+        flat = np.frombuffer(b"".join(raws), dtype="<f8") if raws else np.zeros(0)
+        out = np.empty((len(raws), self.n))
+        status = np.empty(len(raws), dtype=np.int64)
+        rows = _merge_kernel(lids, starts, counts, flat, self.maps, self.map_len, self.state,
+                             self.known, self.n_known, out, status)
+        return out[:rows], status
+
+
+def merge_joint_states(joint_names: list[str], messages: list[bytes]
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Convenience: merge CDR JointState messages -> (tick configurations, status per message:
+    0 tick, 1 incomplete, 2 non-finite, 3 no chain joint, 4 malformed)."""
+    cache = _NameCache()
+    merger = _Merger(joint_names, cache)
+    lids, raws = [], []
+    for data in messages:
+        try:
+            lid, _, raw = _decode(data, cache)
+        except (ValueError, struct.error, UnicodeDecodeError):
+            lid, raw = -1, b""
+        lids.append(lid)
+        raws.append(raw)
+    return merger.merge(np.array(lids, dtype=np.int64), raws)
+
+
+# --------------------------------------------------------------------------------------------
+# Streaming a bag into blocks of ticks
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class Skipped:
+    """Messages that did not make a tick, by reason."""
+    incomplete: int = 0       # before every chain joint was known
+    nonfinite: int = 0        # a chain joint's position was NaN or inf (tick skipped)
+    no_chain_joint: int = 0   # named none of the chain's joints (another publisher)
+    malformed: int = 0        # undecodable, or position count != name count
+
+    def add(self, status: np.ndarray) -> None:
+        c = np.bincount(status, minlength=5)
+        self.incomplete += int(c[INCOMPLETE])
+        self.nonfinite += int(c[NONFINITE])
+        self.no_chain_joint += int(c[NO_CHAIN_JOINT])
+        self.malformed += int(c[MALFORMED])
+
+
+@dataclass
+class Block:
+    log_ns: np.ndarray   # (T,) int64
+    stamp_ns: np.ndarray  # (T,) int64
+    q: np.ndarray        # (T, n)
+
+
+@dataclass
+class _Source:
+    """One pass over a bag: the model, the blocks of ticks and what was skipped."""
+
+    bag: Path
+    model_factory: ModelFactory
+    urdf_given: bool
+    joint_states_topic: Optional[str] = None
+    block: int = BLOCK
+    progress: bool = False
+    model: Optional[MarginModel] = None
+    urdf_source: str = ""
+    skipped: Skipped = field(default_factory=Skipped)
+    messages: int = 0
+    notes: list = field(default_factory=list)
+    report: object = None
+    topic: str = ""
+    merger: Optional[_Merger] = None
+
+    def open(self) -> BagReader:
+        try:
+            reader = BagReader(self.bag)
+            topics = reader.topics()
+        except BagError as exc:
+            raise ReplayError(str(exc)) from None
+        js = [t for t, ty in topics.items() if ty == JOINT_STATE_TYPE]
+        if self.joint_states_topic:
+            want = self.joint_states_topic if self.joint_states_topic.startswith("/") \
+                else "/" + self.joint_states_topic
+            if want not in topics:
+                raise ReplayError(f"{self.bag}: no topic {want} in the bag (JointState topics: "
+                                  f"{', '.join(js) or 'none'})")
+            self.topic = want
+        elif "/joint_states" in js:
+            self.topic = "/joint_states"
+        elif len(js) == 1:
+            self.topic = js[0]
+        elif not js:
+            raise ReplayError(f"{self.bag}: no sensor_msgs/msg/JointState topic in the bag "
+                              f"(topics: {', '.join(sorted(topics)) or 'none'})")
+        else:
+            raise ReplayError(f"{self.bag}: several JointState topics ({', '.join(js)}): "
+                              "choose one with --joint-states")
+        self.rd_topics = {t for t, ty in topics.items()
+                          if ty == STRING_TYPE and t.rsplit("/", 1)[-1] == "robot_description"}
+        if not self.urdf_given and not self.rd_topics:
+            raise ReplayError(f"{self.bag}: no robot_description in the bag: pass --urdf")
+        self.expected = _expected_count(self.bag, self.topic)
+        return reader
+
+    def _set_model(self, urdf_text: Optional[str]) -> None:
+        try:
+            self.model = self.model_factory(urdf_text)
+        except ReplayError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - CommandError / UrdfError / ValueError
+            raise ReplayError(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) \
+                from None
+        self.merger = _Merger(list(self.model.chain.names), self.cache)
+
+    def blocks(self) -> Iterator[Block]:
+        reader = self.open()
+        self.cache = _NameCache()
+        if self.urdf_given:
+            self._set_model(None)
+        pending: list[tuple[int, bytes]] = []
+        logs: list[int] = []
+        stamps: list[int] = []
+        lids: list[int] = []
+        raws: list[bytes] = []
+        bar = _Progress(self.expected) if self.progress else None
+        rd_seen = False
+        wanted = [self.topic] + sorted(getattr(self, "rd_topics", ()))
+        decode, cache = _decode, self.cache
+        try:
+            stream = reader.messages(topics=wanted)
+            for topic, _ty, log_ns, data in stream:
+                if topic != self.topic:
+                    if rd_seen:
+                        continue
+                    rd_seen = True
+                    if self.model is None:
+                        self._set_model(_string_data(data, self.bag))
+                        self.urdf_source = f"{topic} (recorded)"
+                        for item in pending:
+                            self._push(item[0], item[1], logs, stamps, lids, raws)
+                        pending.clear()
+                    continue
+                self.messages += 1
+                if self.model is None:
+                    pending.append((log_ns, data))
+                    if len(pending) > MAX_PENDING:
+                        urdf = _first_robot_description(self.bag, self.rd_topics)
+                        if urdf is None:
+                            raise ReplayError(f"{self.bag}: no robot_description message in "
+                                              "the bag: pass --urdf")
+                        self._set_model(urdf)
+                        self.urdf_source = "robot_description (recorded)"
+                        rd_seen = True
+                        for item in pending:
+                            self._push(item[0], item[1], logs, stamps, lids, raws)
+                        pending.clear()
+                    continue
+                try:
+                    lid, stamp, raw = decode(data, cache)
+                except (ValueError, struct.error, UnicodeDecodeError):
+                    lid, stamp, raw = -1, 0, b""
+                logs.append(log_ns)
+                stamps.append(stamp)
+                lids.append(lid)
+                raws.append(raw)
+                if len(lids) >= self.block:
+                    yield self._flush(logs, stamps, lids, raws)
+                    if bar:
+                        bar.update(self.messages)
+            if self.model is None:
+                if pending:
+                    raise ReplayError(f"{self.bag}: no robot_description message in the bag: "
+                                      "pass --urdf")
+                raise ReplayError(f"{self.bag}: no {self.topic} messages in the bag")
+            if lids:
+                yield self._flush(logs, stamps, lids, raws)
+        except BagError as exc:
+            raise ReplayError(str(exc)) from None
+        finally:
+            if bar:
+                bar.done(self.messages)
+        self.report = reader.report
+        if self.messages == 0:
+            raise ReplayError(f"{self.bag}: no {self.topic} messages in the bag")
+
+    def _push(self, log_ns, data, logs, stamps, lids, raws) -> None:
+        try:
+            lid, stamp, raw = _decode(data, self.cache)
+        except (ValueError, struct.error, UnicodeDecodeError):
+            lid, stamp, raw = -1, 0, b""
+        logs.append(log_ns)
+        stamps.append(stamp)
+        lids.append(lid)
+        raws.append(raw)
+
+    def _flush(self, logs, stamps, lids, raws) -> Block:
+        q, status = self.merger.merge(np.array(lids, dtype=np.int64), raws)
+        self.skipped.add(status)
+        tick = status == TICK
+        block = Block(np.array(logs, dtype=np.int64)[tick], np.array(stamps, dtype=np.int64)[tick],
+                      q)
+        logs.clear()
+        stamps.clear()
+        lids.clear()
+        raws.clear()
+        return block
+
+    def check_ticks(self, ticks: int) -> None:
+        if ticks:
+            return
+        names = self.model.chain.names
+        seen = self.merger.seen if self.merger else set()
+        missing = [n for n in names if n not in seen]
+        if not seen:
+            extra = sorted(self.merger.extra)[:8] if self.merger else []
+            raise ReplayError(f"{self.bag}: {self.topic} names none of the chain's joints "
+                              f"({', '.join(names)}); the bag has: {', '.join(extra) or 'nothing'}"
+                              " (wrong --urdf/--base/--tip?)")
+        if missing:
+            raise ReplayError(f"{self.bag}: {self.topic} never gives the chain joint(s) "
+                              f"{', '.join(missing)}: no complete configuration")
+        raise ReplayError(f"{self.bag}: no usable {self.topic} tick "
+                          f"({self.skipped.nonfinite} non-finite, {self.skipped.malformed} "
+                          "malformed messages)")
+
+
+def _string_data(data: bytes, bag: Path) -> str:
+    """std_msgs/String CDR -> text."""
+    try:
+        length = _U32.unpack_from(data, 4)[0]
+        if data[1] != 1 or length == 0 or 8 + length > len(data):
+            raise ValueError
+        return data[8:7 + length].decode("utf-8")
+    except (ValueError, struct.error, UnicodeDecodeError, IndexError):
+        raise ReplayError(f"{bag}: robot_description message is not a valid std_msgs/String") \
+            from None
+
+
+def _first_robot_description(bag: Path, topics) -> Optional[str]:
+    for _t, _ty, _log, data in BagReader(bag).messages(topics=sorted(topics)):
+        return _string_data(data, bag)
+    return None
+
+
+def _expected_count(bag: Path, topic: str) -> Optional[int]:
+    """Message count of ``topic`` from metadata.yaml (for the progress bar), if present."""
+    meta = bag / "metadata.yaml" if bag.is_dir() else None
+    if meta is None or not meta.is_file():
+        return None
+    try:
+        import yaml
+
+        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+        for t in info["topics_with_message_count"]:
+            if t["topic_metadata"]["name"] == topic:
+                return int(t["message_count"])
+    except Exception:  # noqa: BLE001 - only a progress estimate
+        return None
+    return None
+
+
+class _Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, total: Optional[int]):
+        self.total, self.t0, self.last = total, time.monotonic(), 0.0
+
+    def update(self, done: int, final: bool = False) -> None:
+        now = time.monotonic()
+        if not final and now - self.last < 0.2:
+            return
+        self.last = now
+        rate = done / max(now - self.t0, 1e-9)
+        if self.total:
+            frac = min(done / self.total, 1.0)
+            bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
+            text = f"\rreplay [{bar}] {100 * frac:5.1f}% {done}/{self.total} msgs {rate:,.0f}/s"
+        else:
+            text = f"\rreplay {done} msgs {rate:,.0f}/s"
+        sys.stderr.write(text)
+        sys.stderr.flush()
+
+    def done(self, done: int) -> None:
+        self.update(done, final=True)
+        sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+# --------------------------------------------------------------------------------------------
+# Columns, running minima and decimated series for plots
+# --------------------------------------------------------------------------------------------
+
+def csv_columns(model: MarginModel) -> list[str]:
+    """Header of margins.csv: stamp_ns, log_time_ns, t, lambda_min, repeated, then dlambda/<j>,
+    margin/<j> for every joint, then dlambda/<after>/<axis>, margin/<after>/<axis>."""
+    cols = ["stamp_ns", "log_time_ns", "t", "lambda_min", "repeated"]
+    cols += [f"dlambda/{j}" for j in model.joint_names]
+    cols += [f"margin/{j}" for j in model.joint_names]
+    vn = [f"{a}/{x}" for a, x in model.virtual_names]
+    cols += [f"dlambda/{v}" for v in vn] + [f"margin/{v}" for v in vn]
+    return cols
+
+
+class _Minima:
+    """Running minimum of each column with the tick where it happened (first occurrence)."""
+
+    def __init__(self, width: int):
+        self.value = np.full(width, np.inf)
+        self.tick = np.full(width, -1, dtype=np.int64)
+        self.log_ns = np.zeros(width, dtype=np.int64)
+        self.stamp_ns = np.zeros(width, dtype=np.int64)
+
+    def update(self, values: np.ndarray, offset: int, log_ns: np.ndarray, stamp_ns: np.ndarray):
+        if values.shape[0] == 0:
+            return
+        k = np.argmin(values, axis=0)
+        v = values[k, np.arange(values.shape[1])]
+        better = v < self.value
+        self.value[better] = v[better]
+        self.tick[better] = offset + k[better]
+        self.log_ns[better] = log_ns[k[better]]
+        self.stamp_ns[better] = stamp_ns[k[better]]
+
+
+class Series:
+    """At most ``cap`` points per series for plotting: neighbouring ticks are merged pairwise
+    when full, keeping the minimum of lambda_min and of each margin (so no dip is lost) and the
+    value of largest magnitude of each derivative."""
+
+    def __init__(self, width_d: int, width_m: int, cap: int = 4000):
+        self.cap = cap
+        self.t = np.zeros(0)
+        self.lam = np.zeros(0)
+        self.d = np.zeros((0, width_d))
+        self.m = np.zeros((0, width_m))
+        self.stride = 1
+        self._carry: list = []
+
+    def add(self, t, lam, d, m) -> None:
+        if self.stride > 1:
+            t, lam, d, m = _reduce(self.stride, t, lam, d, m)
+        self.t = np.concatenate([self.t, t])
+        self.lam = np.concatenate([self.lam, lam])
+        self.d = np.concatenate([self.d, d])
+        self.m = np.concatenate([self.m, m])
+        while len(self.t) > self.cap:
+            self.t, self.lam, self.d, self.m = _reduce(2, self.t, self.lam, self.d, self.m)
+            self.stride *= 2
+
+
+def _reduce(k: int, t, lam, d, m):
+    n = (len(t) // k) * k
+    rest = slice(n, None)
+    if n == 0:
+        return t, lam, d, m
+    tt = t[:n:k]
+    ll = lam[:n].reshape(-1, k).min(axis=1)
+    dd = d[:n].reshape(-1, k, d.shape[1])
+    pick = np.abs(dd).argmax(axis=1)
+    dd = np.take_along_axis(dd, pick[:, None, :], axis=1)[:, 0, :]
+    mm = m[:n].reshape(-1, k, m.shape[1]).min(axis=1)
+    return (np.concatenate([tt, t[rest][:1]]), np.concatenate([ll, lam[rest][:1]]),
+            np.concatenate([dd, d[rest][:1]]), np.concatenate([mm, m[rest][:1]]))
+
+
+# --------------------------------------------------------------------------------------------
+# replay()
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class ReplayResult:
+    summary: dict
+    out_dir: Path
+    files: list
+
+
+def _prepare_out(out_dir: Path) -> None:
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        probe = out_dir / ".write_test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ReplayError(f"cannot write to output directory {out_dir}: "
+                          f"{exc.strerror or exc}") from None
+
+
+def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
+           joint_states_topic: Optional[str] = None, progress: bool = False,
+           plot_locations: Optional[list[str]] = None, plots: bool = True,
+           block: int = BLOCK) -> ReplayResult:
+    """Replay ``bag`` into ``out_dir`` (margins.csv, summary.json, PNG plots).
+
+    ``model_factory(urdf_text)`` builds the MarginModel: called with None when ``urdf_given``
+    (the caller has its own URDF), else with the recorded robot_description text."""
+    bag, out_dir = Path(bag), Path(out_dir)
+    _prepare_out(out_dir)
+    src = _Source(bag, model_factory, urdf_given, joint_states_topic, block, progress)
+    csv_path = out_dir / "margins.csv"
+    tmp = out_dir / "margins.csv.part"
+    ticks = 0
+    t0 = None
+    minima = series = None
+    singular_ticks = repeated_ticks = 0
+    try:
+        fh = open(tmp, "wb")
+    except OSError as exc:
+        raise ReplayError(f"cannot write {tmp}: {exc.strerror or exc}") from None
+    try:
+        for blk in src.blocks():
+            model = src.model
+            if minima is None:
+                cols = csv_columns(model)
+                fh.write((",".join(cols) + "\n").encode())
+                nj, nv = len(model.joint_names), len(model.virtual_names)
+                minima = _Minima(1 + nj + nv)
+                series = Series(nj + nv, nj + nv)
+            if blk.q.shape[0] == 0:
+                continue
+            if t0 is None:
+                t0 = int(blk.log_ns[0])
+            res = model.evaluate_batch(blk.q)
+            t = (blk.log_ns - t0) * 1e-9
+            floats = np.column_stack([t, res.lambda_min, res.repeated.astype(float),
+                                      res.joint_dlambda, res.joint_margin,
+                                      res.virtual_dlambda, res.virtual_margin])
+            from singularity_monitor.fastcsv import format_rows
+
+            fh.write(format_rows(np.column_stack([blk.stamp_ns, blk.log_ns]), floats))
+            mins = np.column_stack([res.lambda_min, res.joint_margin, res.virtual_margin])
+            minima.update(mins, ticks, blk.log_ns, blk.stamp_ns)
+            series.add(t, res.lambda_min, np.column_stack([res.joint_dlambda,
+                                                           res.virtual_dlambda]),
+                       np.column_stack([res.joint_margin, res.virtual_margin]))
+            singular_ticks += int((res.lambda_min < model.settings.lambda_0).sum())
+            repeated_ticks += int(res.repeated.sum())
+            ticks += blk.q.shape[0]
+        fh.close()
+    except OSError as exc:
+        fh.close()
+        raise ReplayError(f"cannot write {csv_path}: {exc.strerror or exc}") from None
+    except BaseException:
+        fh.close()
+        tmp.unlink(missing_ok=True)
+        raise
+    if src.model is not None:
+        try:
+            src.check_ticks(ticks)
+        except ReplayError:
+            tmp.unlink(missing_ok=True)
+            raise
+    tmp.replace(csv_path)
+    summary = _summary(src, ticks, minima, t0, singular_ticks, repeated_ticks)
+    files = ["margins.csv", "summary.json"]
+    if plots:
+        from singularity_monitor import plots as P
+
+        locs = plot_locations or _default_plot_locations(src.model, summary)
+        try:
+            files += P.replay_plots(out_dir, src.model, series, locs)
+        except OSError as exc:
+            raise ReplayError(f"cannot write plots to {out_dir}: {exc.strerror or exc}") from None
+    summary["files"] = files
+    summary["plot_decimation"] = int(series.stride) if series else 1
+    write_json(out_dir / "summary.json", summary)
+    return ReplayResult(summary, out_dir, files)
+
+
+def _default_plot_locations(model: MarginModel, summary: dict) -> list[str]:
+    b = summary.get("bottleneck_virtual_joint")
+    if b:
+        return [b["name"].rsplit("/", 1)[0]]
+    return list(model.locations[:1])
+
+
+def write_json(path: Path, data: dict) -> None:
+    try:
+        tmp = path.with_suffix(".json.part")
+        tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        tmp.replace(path)
+    except OSError as exc:
+        raise ReplayError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def _num(v: float) -> Optional[float]:
+    return None if not math.isfinite(v) else float(v)
+
+
+def read_report(report) -> dict:
+    if report is None:
+        return {"truncated": False}
+    missing = max(int(report.bytes_total) - int(report.bytes_read_ok), 0)
+    return {"truncated": bool(report.truncated), "bytes_total": int(report.bytes_total),
+            "bytes_read": int(report.bytes_read_ok), "bytes_missing": missing,
+            "fraction_missing": (missing / report.bytes_total) if report.bytes_total else 0.0,
+            "chunks_read": int(report.chunks), "error": report.error}
+
+
+def _summary(src: _Source, ticks: int, minima: _Minima, t0, singular_ticks,
+             repeated_ticks) -> dict:
+    model = src.model
+    st = model.settings
+    nj = len(model.joint_names)
+
+    def at(k: int) -> dict:
+        return {"t": (int(minima.log_ns[k]) - t0) * 1e-9 if minima.tick[k] >= 0 else None,
+                "stamp_ns": int(minima.stamp_ns[k]) if minima.tick[k] >= 0 else None,
+                "tick": int(minima.tick[k]) if minima.tick[k] >= 0 else None}
+
+    joints = {name: {"min_margin": _num(minima.value[1 + i]), **at(1 + i)}
+              for i, name in enumerate(model.joint_names)}
+    vnames = [f"{a}/{x}" for a, x in model.virtual_names]
+    virtual = {name: {"min_margin": _num(minima.value[1 + nj + i]), **at(1 + nj + i)}
+               for i, name in enumerate(vnames)}
+
+    def bottleneck(table: dict) -> Optional[dict]:
+        finite = [(v["min_margin"], k) for k, v in table.items() if v["min_margin"] is not None]
+        if not finite:
+            return None
+        value, name = min(finite)
+        return {"name": name, "margin": value, **{k: table[name][k] for k in
+                                                  ("t", "stamp_ns", "tick")}}
+
+    rep = read_report(src.report)
+    if rep["truncated"]:
+        src.notes.append(f"the bag is truncated: {rep['bytes_missing']} of {rep['bytes_total']} "
+                         f"bytes ({100 * rep['fraction_missing']:.1f}%) after the last complete "
+                         f"chunk could not be read ({rep['error']})")
+    return {
+        "bag": str(src.bag),
+        "robot": model.chain.robot_name,
+        "urdf_source": src.urdf_source or "--urdf",
+        "base_link": model.chain.base_link,
+        "tip_link": model.chain.tip_link,
+        "lambda_0": float(st.lambda_0),
+        "reference": st.reference,
+        "rows": st.rows,
+        "locations": list(model.locations),
+        "joint_states_topic": src.topic,
+        "messages": src.messages,
+        "ticks": ticks,
+        "skipped": {"nonfinite_ticks": src.skipped.nonfinite,
+                    "malformed": src.skipped.malformed,
+                    "before_complete": src.skipped.incomplete,
+                    "no_chain_joint": src.skipped.no_chain_joint},
+        "ignored_joints": sorted(src.merger.extra) if src.merger else [],
+        "duration_s": _duration(minima, t0),
+        "lambda_min": {"min": _num(minima.value[0]), **at(0), "singular_ticks": singular_ticks,
+                       "repeated_ticks": repeated_ticks},
+        "joints": joints,
+        "virtual_joints": virtual,
+        "bottleneck_joint": bottleneck(joints),
+        "bottleneck_virtual_joint": bottleneck(virtual),
+        "read": rep,
+        "units": "margins in rad (revolute joints, r* axes) or m (prismatic joints, t* axes); "
+                 "null = unbounded; t in s from the first tick's log time",
+        "notes": list(model.notes) + src.notes,
+    }
+
+
+def _duration(minima, t0) -> float:
+    return 0.0 if minima is None else float(max(0, int(minima.log_ns.max()) - t0) * 1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# Whole trajectory in memory (validate)
+# --------------------------------------------------------------------------------------------
+
+@dataclass
+class Trajectory:
+    model: MarginModel
+    log_ns: np.ndarray
+    stamp_ns: np.ndarray
+    q: np.ndarray
+    info: dict
+
+    @property
+    def t(self) -> np.ndarray:
+        return (self.log_ns - self.log_ns[0]) * 1e-9
+
+
+def read_trajectory(bag, model_factory: ModelFactory, urdf_given: bool = False,
+                    joint_states_topic: Optional[str] = None) -> Trajectory:
+    """Every tick of ``bag`` as arrays (merged exactly as :func:`replay` merges them)."""
+    src = _Source(Path(bag), model_factory, urdf_given, joint_states_topic)
+    blocks = list(src.blocks())
+    ticks = sum(b.q.shape[0] for b in blocks)
+    src.check_ticks(ticks)
+    log_ns = np.concatenate([b.log_ns for b in blocks])
+    info = {"bag": str(src.bag), "messages": src.messages, "ticks": ticks,
+            "urdf_source": src.urdf_source or "--urdf", "joint_states_topic": src.topic,
+            "skipped": {"nonfinite_ticks": src.skipped.nonfinite,
+                        "malformed": src.skipped.malformed,
+                        "before_complete": src.skipped.incomplete,
+                        "no_chain_joint": src.skipped.no_chain_joint},
+            "read": read_report(src.report)}
+    return Trajectory(src.model, log_ns, np.concatenate([b.stamp_ns for b in blocks]),
+                      np.concatenate([b.q for b in blocks]), info)
+
