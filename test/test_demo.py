@@ -1,0 +1,57 @@
+"""`python -m singularity_monitor demo` as a subprocess on a tenth of the period: exit 0, the
+table, and the bag counted with rosbags (independent reader) against its metadata.yaml."""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+
+import yaml
+
+from conftest import REPO
+
+
+def _run(*args, timeout=120):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.run([sys.executable, "-m", "singularity_monitor", "demo", *args],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_demo_short_run(tmp_path):
+    from rosbags.rosbag2 import Reader
+
+    out = tmp_path / "demo"
+    proc = _run("--out", str(out), "--period-fraction", "0.1")
+    assert proc.returncode == 0, proc.stderr
+    table = proc.stdout
+    for label in ("lambda_min min / max", "bottleneck joint", "bottleneck virtual joint",
+                  "ticks", "messages dropped"):
+        assert label in table
+    ticks = int(re.search(r"^ticks\s+(\d+)", table, re.M).group(1))
+    assert ticks == 120  # 0.1 of 12 s at 100 Hz
+    assert re.search(r"^messages dropped\s+0 ", table, re.M)
+    lam = re.search(r"lambda_min min / max\s+([\d.]+) / ([\d.]+)", table)
+    assert 0.0 < float(lam.group(1)) <= float(lam.group(2))
+
+    meta = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    expected = {t["topic_metadata"]["name"]: t["message_count"]
+                for t in meta["topics_with_message_count"]}
+    with Reader(out) as reader:
+        counted = {}
+        for conn, _, _ in reader.messages():
+            counted[conn.topic] = counted.get(conn.topic, 0) + 1
+    assert counted == {k: v for k, v in expected.items() if v}
+    assert counted["/joint_states"] == ticks
+    assert counted["/tracer/target"] == ticks
+    assert counted["/robot_description"] == 1
+    for t in ("lambda_min", "joint_margins", "geometry_margins"):
+        assert counted[f"/singularity_monitor/{t}"] == ticks
+    assert "/diagnostics" in expected
+
+
+def test_demo_bad_input_is_one_line(tmp_path):
+    proc = _run("--out", str(tmp_path / "x"), "--period-fraction", "-1")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "period-fraction" in proc.stderr
+    assert "Traceback" not in proc.stderr
