@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from typing import Sequence
 
@@ -51,6 +52,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "--ros-args" in argv:
         k = argv.index("--ros-args")
         argv, ros_args = argv[:k], argv[k:]
+    # argparse reads "--positions -0.3,0.2" as two options; bind list values that start with
+    # '-' to their option so negative joint positions need no '=' from the user.
+    argv = _bind_negative_values(argv, ("--positions",))
     parser = build_parser()
     args = parser.parse_args(argv)  # exits 2 with a usage line on bad arguments
     if ros_args and args.command not in ROS_COMMANDS:
@@ -63,35 +67,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # e.g. `analyze | head`: the reader left; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
-def _console(command: str) -> int:
-    return main([command] + sys.argv[1:])
-
-
-def analyze_main() -> int:
-    return _console("analyze")
-
-
-def monitor_main() -> int:
-    return _console("monitor")
-
-
-def tracer_main() -> int:
-    return _console("tracer")
-
-
-def replay_main() -> int:
-    return _console("replay")
-
-
-def play_main() -> int:
-    return _console("play")
-
-
-def validate_main() -> int:
-    return _console("validate")
-
-
-def demo_main() -> int:
-    return _console("demo")
+def _bind_negative_values(argv: list[str], options: Sequence[str]) -> list[str]:
+    out: list[str] = []
+    k = 0
+    while k < len(argv):
+        value = argv[k + 1] if k + 1 < len(argv) else ""
+        if argv[k] in options and value[:1] == "-" and (value[1:2].isdigit() or value[1:2] == "."):
+            out.append(f"{argv[k]}={value}")
+            k += 2
+        else:
+            out.append(argv[k])
+            k += 1
+    return out

@@ -153,7 +153,7 @@ def parse_urdf(text: str | bytes) -> Robot:
 
 def load_urdf(source: str | os.PathLike[str]) -> Robot:
     """Load a URDF from a file path or from an XML string (anything starting with '<')."""
-    if isinstance(source, str) and source.lstrip().startswith("<"):
+    if isinstance(source, str) and (not source.strip() or source.lstrip().startswith("<")):
         return parse_urdf(source)
     path = os.fspath(source)
     try:
