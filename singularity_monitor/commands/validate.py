@@ -1,14 +1,69 @@
-"""Placeholder: implemented by its own issue."""
+"""The paper's Sec. VI on a recorded trajectory (default: the package's reference bag).
+
+Finds the joint with the smallest gamma_theta (eq. 9) and the virtual joint with the smallest
+gamma_alpha (eq. 14); re-evaluates the trajectory with constant offsets of 0.5, 0.9, 1.1 and 2 x
+each bound and reports whether lambda_min enters the singular region (Figs. 9, 13); computes
+exact margins by root finding (bracket + Brent) at the bottleneck steps and on an even subsample
+of the trajectory, with first-order/exact ratios. Writes OUT/summary.json and plots.
+
+Example:
+  python -m singularity_monitor validate --out validate_out
+"""
 from __future__ import annotations
 
 import argparse
 
 from singularity_monitor.cli import CommandError
+from singularity_monitor.commands.replay import add_bag_arguments, model_factory
+
+
+def _pos_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return v
+
+
+def _pos_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
+    return v
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    add_bag_arguments(parser, optional_bag=True)
+    parser.add_argument("--out", default="validate_out", metavar="DIR",
+                        help="output directory (default: ./validate_out)")
+    parser.add_argument("--exact-steps", type=_pos_int, default=60, metavar="N",
+                        help="time steps (evenly subsampled) for exact margins (default 60)")
+    parser.add_argument("--range-rot", type=_pos_float, default=3.141592653589793, metavar="RAD",
+                        help="search range for rotations (default pi)")
+    parser.add_argument("--range-trans", type=_pos_float, default=1.0, metavar="M",
+                        help="search range for translations (default 1 m)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise CommandError("not implemented yet")
+    from singularity_monitor import resources
+    from singularity_monitor.replay import ReplayError, read_trajectory
+    from singularity_monitor.validate import format_table, validate
+
+    bag = args.bag or str(resources.reference_bag())
+    try:
+        traj = read_trajectory(bag, model_factory(args), urdf_given=args.urdf is not None,
+                               joint_states_topic=args.joint_states)
+        result = validate(traj, args.out, exact_steps=args.exact_steps,
+                          range_rot=args.range_rot, range_trans=args.range_trans,
+                          plots=not args.no_plots)
+    except ReplayError as exc:
+        raise CommandError(str(exc)) from None
+    print(format_table(result.summary))
+    print(f"files in {args.out}: " + ", ".join(result.files))
+    return 0
