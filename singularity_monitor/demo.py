@@ -108,16 +108,11 @@ def run_demo(out: Path = DEFAULT_OUT, duration: Optional[float] = None,
     nodes = []
     recorder = None
     try:
-        # The period is known once the tracer has read its parameters: build it, then rebuild
-        # with the duration when a fraction of the period is asked for.
         tracer = TracerNode(context=context, start_timer=False,
                             parameter_overrides=[Parameter("record", value="")])
-        period = tracer.curve.period
-        sim = duration if duration is not None else period_fraction * period
-        tracer.destroy_node()
-        tracer = TracerNode(context=context, start_timer=False, parameter_overrides=[
-            Parameter("record", value=""), Parameter("duration", value=float(sim))])
         nodes.append(tracer)
+        tracer.set_duration(duration if duration is not None
+                            else period_fraction * tracer.curve.period)
         sim = tracer.max_steps / tracer.rate
         monitor = MonitorNode(MONITOR_NAME, context=context, parameter_overrides=_monitor_overrides(
             tracer.chain.base_link, tracer.chain.tip_link))
@@ -175,12 +170,13 @@ def run_demo(out: Path = DEFAULT_OUT, duration: Optional[float] = None,
             raise RuntimeError("the monitor and the recorder did not come up within 10 s "
                                f"(waiting for: {', '.join(recorder.pending) or 'matching'})")
         _spin_until(executor, lambda: False, 0.2)  # let the endpoint matching settle
+        monitor.state.model.evaluate(tracer.tracer.theta0)  # compile/load the kernel first
 
         t_start = time.monotonic()
         while not tracer.done:
             tracer.step()
             k = tracer.published["joint_states"]
-            _spin_until(executor, lambda: len(lam) >= k, 1.0)
+            _spin_until(executor, lambda: len(lam) >= k, 5.0)
         wall = time.monotonic() - t_start
 
         ticks = len(lam)

@@ -258,6 +258,13 @@ class TracerNode(Node):
                                    f"{self.tracer.unsolved} unsolved QPs")
         return r
 
+    def set_duration(self, seconds: float) -> None:
+        """Change how long the run lasts (simulated s; 0 = forever), e.g. to a fraction of
+        :attr:`curve` period once it is known."""
+        self.duration = _number("duration", seconds, 0.0)
+        self.max_steps = int(round(self.duration * self.rate))
+        self.done = bool(self.max_steps) and self.tracer.steps >= self.max_steps
+
     def recorded_all(self) -> bool:
         """Every message published so far is in the bag (True when not recording)."""
         if self.recorder is None:
