@@ -199,7 +199,11 @@ class _Merger:
                 j = self.index.get(name, -1)
                 maps[lid, k] = j
                 (self.seen if j >= 0 else self.extra).add(name)
-        self.maps, self.map_len = maps, np.array([len(n) for n in lists], dtype=np.int64)
+        # An empty name list or a name given twice makes the message malformed (the monitor
+        # rejects it too): map_len -1 never equals a message's position count.
+        self.maps = maps
+        self.map_len = np.array([len(n) if n and len(set(n)) == len(n) else -1 for n in lists],
+                                dtype=np.int64)
 
     def merge(self, lids: np.ndarray, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
         """(configurations of the ticks (T, n), status per message)."""
@@ -242,7 +246,7 @@ class Skipped:
     incomplete: int = 0       # before every chain joint was known
     nonfinite: int = 0        # a chain joint's position was NaN or inf (tick skipped)
     no_chain_joint: int = 0   # named none of the chain's joints (another publisher)
-    malformed: int = 0        # undecodable, or position count != name count
+    malformed: int = 0        # undecodable, no names, a name twice, or #positions != #names
 
     def add(self, status: np.ndarray) -> None:
         c = np.bincount(status, minlength=5)
@@ -729,7 +733,13 @@ def _summary(src: _Source, ticks: int, minima: _Minima, t0, singular_ticks,
                                                   ("t", "stamp_ns", "tick")}}
 
     rep = read_report(src.report)
+    expected = getattr(src, "expected", None)
+    rep["joint_states_expected"] = expected  # from metadata.yaml, when the bag has one
+    rep["joint_states_missing"] = max(expected - src.messages, 0) if expected else None
     if rep["truncated"]:
+        if expected:
+            src.notes.append(f"{rep['joint_states_missing']} of {expected} {src.topic} "
+                             "messages listed in metadata.yaml are missing")
         src.notes.append(f"the bag is truncated: {rep['bytes_missing']} of {rep['bytes_total']} "
                          f"bytes ({100 * rep['fraction_missing']:.1f}%) after the last complete "
                          f"chunk could not be read ({rep['error']})")
