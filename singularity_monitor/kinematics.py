@@ -132,42 +132,40 @@ def reference_jacobian(jac: np.ndarray, tip: np.ndarray, real: np.ndarray, refer
 
 
 @_jit
-def _bilinear(xt: np.ndarray, a: int, gv: np.ndarray, gw: np.ndarray, s: np.ndarray, b: int) -> float:
-    """xt[:, a] . [g, s[:, b]] with [g, s] = (w_g x v_s - w_s x v_g, w_g x w_s)."""
-    vs0, vs1, vs2 = s[0, b], s[1, b], s[2, b]
-    ws0, ws1, ws2 = s[3, b], s[4, b], s[5, b]
-    l0 = gw[1] * vs2 - gw[2] * vs1 - (ws1 * gv[2] - ws2 * gv[1])
-    l1 = gw[2] * vs0 - gw[0] * vs2 - (ws2 * gv[0] - ws0 * gv[2])
-    l2 = gw[0] * vs1 - gw[1] * vs0 - (ws0 * gv[1] - ws1 * gv[0])
-    r0 = gw[1] * ws2 - gw[2] * ws1
-    r1 = gw[2] * ws0 - gw[0] * ws2
-    r2 = gw[0] * ws1 - gw[1] * ws0
-    return (xt[0, a] * l0 + xt[1, a] * l1 + xt[2, a] * l2
-            + xt[3, a] * r0 + xt[4, a] * r1 + xt[5, a] * r2)
-
-
-@_jit
-def _generator(gv: np.ndarray, gw: np.ndarray, s: np.ndarray, xt: np.ndarray, xf: np.ndarray,
-               wsum: np.ndarray, p: np.ndarray, reference: int, mult: int, m: np.ndarray) -> tuple:
+def _generator(g: np.ndarray, suffix: np.ndarray, si: int, xt: np.ndarray, xf: np.ndarray,
+               p: np.ndarray, reference: int, mult: int, m: np.ndarray) -> tuple:
     """One-sided derivatives of lambda_min along one generator twist g (eq. 11 / eq. 14).
 
     With y = J^T x, x^T dJ y = xt . [g, s] (+ for the end-effector reference the tip-motion term
-    x_lin . (W x v_g)), where s = sum over affected columns of y_c xi'_c. For a repeated lambda_min
-    the matrix M = X^T d(J J^T) X over its eigenspace gives the right derivative min eig(M) and the
-    left derivative max eig(M). Returns (right derivative, left derivative).
+    x_lin . (W x v_g)), where s = suffix[si] = sum over affected columns of y_c xi'_c and
+    W = angular part of suffix[0]. The bracket is [g, s] = (w_g x v_s - w_s x v_g, w_g x w_s).
+    For a repeated lambda_min the matrix M = X^T d(J J^T) X over its eigenspace gives the right
+    derivative min eig(M) and the left derivative max eig(M). Returns (right, left).
+    (Scalars and whole arrays are passed, not slices: views cost a reference count per call.)
     """
-    vg0 = gv[0] + gw[1] * p[2] - gw[2] * p[1]
-    vg1 = gv[1] + gw[2] * p[0] - gw[0] * p[2]
-    vg2 = gv[2] + gw[0] * p[1] - gw[1] * p[0]
-    for a in range(mult):
-        for b in range(mult):
-            t = _bilinear(xt, a, gv, gw, s, b)
-            if reference == 1:
-                c0 = wsum[1, b] * vg2 - wsum[2, b] * vg1
-                c1 = wsum[2, b] * vg0 - wsum[0, b] * vg2
-                c2 = wsum[0, b] * vg1 - wsum[1, b] * vg0
-                t += xf[0, a] * c0 + xf[1, a] * c1 + xf[2, a] * c2
-            m[a, b] = t
+    gv0, gv1, gv2, gw0, gw1, gw2 = g[0], g[1], g[2], g[3], g[4], g[5]
+    vg0 = gv0 + gw1 * p[2] - gw2 * p[1]
+    vg1 = gv1 + gw2 * p[0] - gw0 * p[2]
+    vg2 = gv2 + gw0 * p[1] - gw1 * p[0]
+    for b in range(mult):
+        vs0, vs1, vs2 = suffix[si, 0, b], suffix[si, 1, b], suffix[si, 2, b]
+        ws0, ws1, ws2 = suffix[si, 3, b], suffix[si, 4, b], suffix[si, 5, b]
+        l0 = gw1 * vs2 - gw2 * vs1 - (ws1 * gv2 - ws2 * gv1)
+        l1 = gw2 * vs0 - gw0 * vs2 - (ws2 * gv0 - ws0 * gv2)
+        l2 = gw0 * vs1 - gw1 * vs0 - (ws0 * gv1 - ws1 * gv0)
+        r0 = gw1 * ws2 - gw2 * ws1
+        r1 = gw2 * ws0 - gw0 * ws2
+        r2 = gw0 * ws1 - gw1 * ws0
+        c0 = c1 = c2 = 0.0
+        if reference == 1:
+            w0, w1, w2 = suffix[0, 3, b], suffix[0, 4, b], suffix[0, 5, b]
+            c0 = w1 * vg2 - w2 * vg1
+            c1 = w2 * vg0 - w0 * vg2
+            c2 = w0 * vg1 - w1 * vg0
+        for a in range(mult):
+            m[a, b] = (xt[0, a] * l0 + xt[1, a] * l1 + xt[2, a] * l2
+                       + xt[3, a] * r0 + xt[4, a] * r1 + xt[5, a] * r2
+                       + xf[0, a] * c0 + xf[1, a] * c1 + xf[2, a] * c2)
     if mult == 1:
         d = 2.0 * m[0, 0]
         return d, d
@@ -259,32 +257,30 @@ def margins_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0:
                     y += jac[r, c] * xt[r, b]
             for r in range(6):
                 suffix[c, r, b] = suffix[c + 1, r, b] + y * jac[r, c]
-    wsum = suffix[0, 3:, :]  # sum over all real columns of y_c omega'_c
-
     mbuf = np.empty((mult, mult))
+    g = np.empty(6)
     for c in range(m):
-        right, left = _generator(jac[:3, c], jac[3:, c], suffix[c + 1], xt, xf, wsum, p,
-                                 reference, mult, mbuf)
+        for r in range(6):
+            g[r] = jac[r, c]
+        right, left = _generator(g, suffix, c + 1, xt, xf, p, reference, mult, mbuf)
         dcol[c] = right
         mcol[c] = _margin(lam_min, lam0, right, left, zero_tol)
 
-    gv = np.empty(3)
-    gw = np.empty(3)
     for li in range(locs.shape[0]):
-        f = frames[locs[li]]
+        fi = locs[li]
         for k in range(6):
             ax = k % 3
             if k < 3:  # translation along the frame's axis: chi' = (R e, 0)
                 for r in range(3):
-                    gv[r] = f[r, ax]
-                    gw[r] = 0.0
+                    g[r] = frames[fi, r, ax]
+                    g[3 + r] = 0.0
             else:  # rotation about it through the frame origin: chi' = (t x R e, R e)
                 for r in range(3):
-                    gw[r] = f[r, ax]
-                gv[0] = f[1, 3] * gw[2] - f[2, 3] * gw[1]
-                gv[1] = f[2, 3] * gw[0] - f[0, 3] * gw[2]
-                gv[2] = f[0, 3] * gw[1] - f[1, 3] * gw[0]
-            right, left = _generator(gv, gw, suffix[locs[li]], xt, xf, wsum, p, reference, mult, mbuf)
+                    g[3 + r] = frames[fi, r, ax]
+                g[0] = frames[fi, 1, 3] * g[5] - frames[fi, 2, 3] * g[4]
+                g[1] = frames[fi, 2, 3] * g[3] - frames[fi, 0, 3] * g[5]
+                g[2] = frames[fi, 0, 3] * g[4] - frames[fi, 1, 3] * g[3]
+            right, left = _generator(g, suffix, fi, xt, xf, p, reference, mult, mbuf)
             dloc[li, k] = right
             mloc[li, k] = _margin(lam_min, lam0, right, left, zero_tol)
     return mult
