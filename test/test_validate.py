@@ -1,0 +1,91 @@
+"""validate on the reference bag: offsets of 1.1x and 2x the bounds checked against Pinocchio's
+lambda_min of the offset trajectory (decoded independently with rosbags); summary and plots;
+bad input."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from robots import PinArm, insert_virtual_chain, location_link, pin_lambda_min, pr2_arm_text
+from test_replay import BASE, PR2_JOINTS, REFERENCE, TIP, rosbags_ticks, write_bag
+
+ROWS = [0, 1, 2, 3, 4, 5]
+
+
+@pytest.fixture(scope="module")
+def validated(tmp_path_factory):
+    if not (REFERENCE / "metadata.yaml").is_file():
+        pytest.skip("no reference bag")
+    from singularity_monitor.cli import main
+
+    out = tmp_path_factory.mktemp("validate")
+    assert main(["validate", "--out", str(out), "--exact-steps", "4"]) == 0
+    return json.loads((out / "summary.json").read_text()), out
+
+
+def test_offsets_against_pinocchio(validated, pr2_chain):
+    s, _ = validated
+    ticks, _ = rosbags_ticks(REFERENCE)
+    q = np.array([t[2] for t in ticks])
+    assert s["ticks"] == len(q)
+    arm = PinArm(pr2_arm_text(), BASE, TIP, PR2_JOINTS)
+    b = s["bottleneck_joint"]
+    j = PR2_JOINTS.index(b["name"])
+    for run in s["joint_offsets"]:
+        if run["factor"] not in (1.1, 2.0):
+            continue
+        assert run["offset"] == pytest.approx(b["offset_sign"] * run["factor"] * b["margin"])
+        qp = q.copy()
+        qp[:, j] += run["offset"]
+        lam = np.array([pin_lambda_min(arm, x, "spatial", ROWS) for x in qp])
+        assert run["min_lambda_min"] == pytest.approx(lam.min(), rel=1e-7)
+        assert run["enters_singular_region"] == bool((lam < s["lambda_0"]).any())
+        assert run["ticks_inside"] == int((lam < s["lambda_0"]).sum())
+
+    v = s["bottleneck_virtual_joint"]
+    link = location_link(pr2_chain, v["location"])
+    text, tip, vn = insert_virtual_chain(pr2_arm_text(), link, TIP)
+    i = pr2_chain.location_index(v["location"])
+    names = PR2_JOINTS[:i] + vn + PR2_JOINTS[i:]
+    arm_v = PinArm(text, BASE, tip, names)
+    real = [k for k, n in enumerate(names) if not n.startswith("virt_")]
+    a = ("tx", "ty", "tz", "rx", "ry", "rz").index(v["axis"])
+    for run in s["virtual_offsets"]:
+        if run["factor"] not in (1.1, 2.0):
+            continue
+        alpha = np.zeros(6)
+        alpha[a] = run["offset"]
+        lam = np.array([pin_lambda_min(arm_v, np.concatenate([x[:i], alpha, x[i:]]), "spatial",
+                                       ROWS, columns=real) for x in q])
+        assert run["min_lambda_min"] == pytest.approx(lam.min(), rel=1e-7)
+        assert run["enters_singular_region"] == bool((lam < s["lambda_0"]).any())
+
+
+def test_summary_and_plots(validated):
+    import matplotlib.image as mpimg
+
+    s, out = validated
+    assert [r["factor"] for r in s["joint_offsets"]] == [0.5, 0.9, 1.1, 2.0]
+    # Theorem 1 to first order: below the bound the bottleneck step stays outside
+    assert not s["joint_offsets"][0]["enters_singular_region"]
+    ex = s["exact_at_bottlenecks"]["joint_bottleneck_step"]
+    assert ex["step"] == s["bottleneck_joint"]["step"] and len(ex["joints"]) == 7
+    assert len(ex["virtual_joints"]) == 48
+    ov = s["exact_over_trajectory"]
+    assert ov["subsampled"] and len(ov["steps"]) == 4 and ov["pairs"] == 4 * 55
+    assert 0.0 <= ov["fraction_optimistic"] <= 1.0
+    assert any("subsampled" in n for n in s["notes"])
+    for f in ("offsets_joint.png", "offsets_geometry.png", "exact_ratio.png"):
+        img = mpimg.imread(out / f)
+        assert img[..., :3].std() > 0.05
+
+
+def test_validate_bad_input(tmp_path, capsys):
+    from singularity_monitor.cli import main
+
+    bag = write_bag(tmp_path / "bag", n=5, urdf=None, specials=False)
+    assert main(["validate", str(bag), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--urdf" in err
