@@ -99,6 +99,9 @@ def run_demo(out: Path = DEFAULT_OUT, duration: Optional[float] = None,
         raise ValueError(f"--period-fraction must be > 0, got {period_fraction}")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"--duration must be > 0, got {duration}")
+    from singularity_monitor.kinematics import warm_up
+
+    warm_up()  # compile before rclpy owns SIGINT: a first-run Ctrl-C is then not lost
     context = rclpy.Context()
     try:
         rclpy.init(args=["demo"] + list(ros_args), context=context)

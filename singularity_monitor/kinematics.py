@@ -414,3 +414,21 @@ def virtual_jacobian_derivative(chain, q: np.ndarray, location: int, reference: 
     _, frames, _ = forward(chain, q)
     chis = virtual_twists(frames[location])
     return _derivative(chain, q, [(chi, location) for chi in chis], reference, rows)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's on-disk cache) the per-tick kernels now.
+
+    Nodes call this before rclpy.init: the first joint_states message is then not delayed by
+    the compiler, and a Ctrl-C is never swallowed inside LLVM during a first-run compile.
+    """
+    twists = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]])
+    frames0 = np.eye(4)[None].copy()
+    args = (np.zeros(1), twists, frames0, np.eye(4), np.zeros(1, dtype=np.bool_),
+            np.ones(1, dtype=np.bool_), np.arange(6, dtype=np.int64))
+    lambda_min_kernel(*args, 0)
+    margins_kernel(*args, 0, 0.01, np.zeros(1, dtype=np.int64), np.empty(6), np.empty(1),
+                   np.empty(1), np.empty((1, 6)), np.empty((1, 6)))
+    jac, frames, tip = np.empty((6, 1)), np.empty((2, 4, 4)), np.empty((4, 4))
+    poe_kernel(args[0], twists, frames0, np.eye(4), args[4], jac, frames, tip)
+    reference_jacobian(jac, tip, args[5], 1, np.empty((6, 1)))

@@ -27,6 +27,9 @@ def run(args: argparse.Namespace) -> int:
 
     from singularity_monitor.nodes.tracer import TracerNode
 
+    from singularity_monitor.kinematics import warm_up
+
+    warm_up()  # compile before rclpy owns SIGINT: a first-run Ctrl-C is then not lost
     context = rclpy.Context()
     try:
         rclpy.init(args=["tracer"] + list(args.ros_args), context=context)
