@@ -1,4 +1,10 @@
-"""Placeholder: implemented by its own issue."""
+"""Republish a recorded bag's topics with their recorded QoS (robot_description
+transient_local) and timing, so a live monitor can run against a bag (no rosbag2 needed).
+
+Example:
+  python -m singularity_monitor play bags/reference --topics /joint_states /robot_description
+  python -m singularity_monitor play bags/reference --rate 0.5 --loop --ros-args -r __ns:=/replay
+"""
 from __future__ import annotations
 
 import argparse
@@ -6,9 +12,57 @@ import argparse
 from singularity_monitor.cli import CommandError
 
 
+def _rate(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
+    return v
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("bag", metavar="BAG", help="bag directory or .mcap file")
+    parser.add_argument("--rate", type=_rate, default=1.0, metavar="R",
+                        help="playback speed factor (default 1.0)")
+    parser.add_argument("--loop", action="store_true", help="play again from the start forever")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC",
+                        help="topics to play (default: all)")
+    parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SEC",
+                        help="wait up to SEC seconds for a subscriber on every topic first")
 
 
 def run(args: argparse.Namespace) -> int:
-    raise CommandError("not implemented yet")
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from singularity_monitor.nodes.player import Player
+
+    ctx = rclpy.Context()
+    rclpy.init(args=["play"] + list(args.ros_args), context=ctx)
+    player = None
+    try:
+        try:
+            player = Player(args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
+                            wait_for_subscribers=args.wait_for_subscribers, context=ctx)
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(player)
+        player.start()
+        try:
+            while ctx.ok() and not player.done.is_set():
+                ex.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return 130
+        if player.error:
+            raise CommandError(player.error)
+        print(f"published {player.published} messages on {len(player.topics)} topics")
+        return 0
+    finally:
+        if player is not None:
+            player.stop()
+            player.destroy_node()
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)

@@ -1,0 +1,78 @@
+"""play: a Player and a live MonitorNode in-process (private Context); the monitor's per-tick
+output for the played reference bag equals replay's CSV, matched by the joint_states stamp."""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from test_replay import BASE, REFERENCE, TIP, read_csv, read_stamps
+
+pytestmark = pytest.mark.skipif(not (REFERENCE / "metadata.yaml").is_file(),
+                                reason="no reference bag")
+
+
+def wait(ex, cond, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        ex.spin_once(timeout_sec=0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_play_into_live_monitor_matches_replay(ros_context, tmp_path):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.qos import DurabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from singularity_monitor.cli import main
+    from singularity_monitor.nodes.monitor import MonitorNode
+    from singularity_monitor.nodes.player import Player
+
+    assert main(["replay", str(REFERENCE), "--out", str(tmp_path), "--no-plots"]) == 0
+    header, data = read_csv(tmp_path / "margins.csv")
+    col = {c: i for i, c in enumerate(header)}
+    by_stamp = {int(s): i for i, s in enumerate(read_stamps(tmp_path / "margins.csv")[:, 0])}
+
+    ctx = ros_context
+    mon = MonitorNode("live_mon", context=ctx, parameter_overrides=[
+        Parameter("base_link", value=BASE), Parameter("tip_link", value=TIP)])
+    probe = rclpy.create_node("play_probe", context=ctx)
+    got: list[JointState] = []
+    probe.create_subscription(JointState, "/live_mon/joint_margins", got.append, 2000)
+    player = Player(REFERENCE, rate=2.0, topics=["/joint_states", "/robot_description"],
+                    wait_for_subscribers=10.0, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    for n in (mon, probe, player):
+        ex.add_node(n)
+    try:
+        wait(ex, lambda: probe.count_publishers("/live_mon/joint_margins") > 0
+             and player.publishers_by_topic["/joint_states"].get_subscription_count() > 0,
+             10, "discovery")
+        info = probe.get_publishers_info_by_topic("/robot_description")
+        assert info and info[0].qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        player.start()
+        wait(ex, player.done.is_set, 60, "playback")
+        wait(ex, lambda: len(got) >= 0.95 * len(data), 10, "monitor output")
+        ex.spin_once(timeout_sec=0.2)
+    finally:
+        player.stop()
+        for n in (player, probe, mon):
+            n.destroy_node()
+    assert player.error is None and player.published == len(data) + 1
+    matched = 0
+    for m in got:
+        k = by_stamp.get(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+        assert k is not None
+        matched += 1
+        for name, margin, d in zip(m.name, m.position, m.velocity):
+            assert data[k, col[f"dlambda/{name}"]] == pytest.approx(d, rel=1e-9, abs=1e-12)
+            ours = data[k, col[f"margin/{name}"]]
+            assert (math.isinf(ours) and math.isinf(margin)) or \
+                ours == pytest.approx(margin, rel=1e-9, abs=1e-12)
+    assert matched >= 0.95 * len(data)  # the monitor's joint_states QoS is best effort
