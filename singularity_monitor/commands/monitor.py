@@ -18,9 +18,7 @@ from singularity_monitor.cli import CommandError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--no-events-executor", action="store_true",
-                        help="spin with rclpy's SingleThreadedExecutor instead of the "
-                        "(faster) experimental EventsExecutor")
+    pass  # everything is a ROS parameter (--ros-args -p NAME:=VALUE / --params-file FILE)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -29,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
 
     def factory(context):
         node = MonitorNode(context=context)
-        executor = ros_util.make_executor(context, events=not args.no_events_executor)
+        executor = ros_util.make_executor(context)
         return node, executor
 
     try:

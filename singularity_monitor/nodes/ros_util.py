@@ -90,16 +90,10 @@ def spin_quietly(node, executor=None) -> int:
     return 0
 
 
-def make_executor(context, events: bool = True):
-    """rclpy's EventsExecutor when available (several times less overhead per message than
-    the SingleThreadedExecutor, which matters at 1 kHz), else SingleThreadedExecutor."""
-    if events:
-        try:
-            from rclpy.experimental import EventsExecutor
-
-            return EventsExecutor(context=context)
-        except ImportError:
-            pass
+def make_executor(context):
+    """The executor the commands spin: rclpy's SingleThreadedExecutor. (rclpy's
+    experimental EventsExecutor from the Jazzy wheels busy-looped without dispatching
+    subscriptions when tried here, so it is not used.)"""
     from rclpy.executors import SingleThreadedExecutor
 
     return SingleThreadedExecutor(context=context)
