@@ -617,12 +617,14 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
         fh = open(tmp, "wb")
     except OSError as exc:
         raise ReplayError(f"cannot write {tmp}: {exc.strerror or exc}") from None
+    from singularity_monitor.fastcsv import CsvWriter
+
+    writer = None
     try:
         for blk in src.blocks():
             model = src.model
             if minima is None:
-                cols = csv_columns(model)
-                fh.write((",".join(cols) + "\n").encode())
+                writer = CsvWriter(fh, ",".join(csv_columns(model)))
                 nj, nv = len(model.joint_names), len(model.virtual_names)
                 minima = _Minima(1 + nj + nv)
                 series = Series(nj + nv, nj + nv)
@@ -635,9 +637,7 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
             floats = np.column_stack([t, res.lambda_min, res.repeated.astype(float),
                                       res.joint_dlambda, res.joint_margin,
                                       res.virtual_dlambda, res.virtual_margin])
-            from singularity_monitor.fastcsv import format_rows
-
-            fh.write(format_rows(np.column_stack([blk.stamp_ns, blk.log_ns]), floats))
+            writer.write(np.column_stack([blk.stamp_ns, blk.log_ns]), floats)
             mins = np.column_stack([res.lambda_min, res.joint_margin, res.virtual_margin])
             minima.update(mins, ticks, blk.log_ns, blk.stamp_ns)
             series.add(t, res.lambda_min, np.column_stack([res.joint_dlambda,
@@ -646,13 +646,15 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
             singular_ticks += int((res.lambda_min < model.settings.lambda_0).sum())
             repeated_ticks += int(res.repeated.sum())
             ticks += blk.q.shape[0]
+        if writer is not None:
+            writer, w = None, writer
+            w.close()
         fh.close()
     except OSError as exc:
-        fh.close()
+        _abandon(writer, fh, tmp)
         raise ReplayError(f"cannot write {csv_path}: {exc.strerror or exc}") from None
     except BaseException:
-        fh.close()
-        tmp.unlink(missing_ok=True)
+        _abandon(writer, fh, tmp)
         raise
     if src.model is not None:
         try:
@@ -675,6 +677,16 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
     summary["plot_decimation"] = int(series.stride) if series else 1
     write_json(out_dir / "summary.json", summary)
     return ReplayResult(summary, out_dir, files)
+
+
+def _abandon(writer, fh, tmp: Path) -> None:
+    if writer is not None:
+        try:
+            writer.close()
+        except OSError:
+            pass
+    fh.close()
+    tmp.unlink(missing_ok=True)
 
 
 def _default_plot_locations(model: MarginModel, summary: dict) -> list[str]:
