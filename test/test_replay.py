@@ -397,3 +397,23 @@ def test_reference_bag_matches_live_monitor_tick_for_tick(tmp_path):
                 ours == pytest.approx(margin, rel=1e-8, abs=1e-12)
     if len(lam) == len(joint) == len(rows):  # Float64 has no stamp: same order as joint_margins
         np.testing.assert_allclose(data[rows, col["lambda_min"]], lam, rtol=1e-8, atol=1e-12)
+
+
+def test_fastcsv_round_trip(rng):
+    """margins.csv text read back by Python's float()/int() (independent parser)."""
+    from singularity_monitor.fastcsv import format_rows
+
+    f = rng.standard_normal((500, 40)) * 10.0 ** rng.integers(-15, 15, (500, 40))
+    f[0, :8] = [np.inf, -np.inf, np.nan, 0.0, 1.0, 1e10, 1e-5, 123456789.0]
+    f[1, :3] = [5e-324, 1.7976931348623157e308, 0.1]
+    ints = rng.integers(-2**62, 2**62, (500, 2))
+    lines = format_rows(ints, f).decode().splitlines()
+    assert len(lines) == 500
+    for line, irow, frow in zip(lines, ints, f):
+        parts = line.split(",")
+        assert [int(v) for v in parts[:2]] == irow.tolist()
+        got = np.array([float(v) for v in parts[2:]])
+        same = np.isclose(got, frow, rtol=5e-10, atol=0) | (np.isnan(got) & np.isnan(frow))
+        assert same.all(), (line, frow[~same])
+    assert lines[0].split(",")[2:10] == ["inf", "-inf", "nan", "0", "1", "1e+10", "0.00001",
+                                         "123456789"]
