@@ -417,3 +417,28 @@ def test_fastcsv_round_trip(rng):
         assert same.all(), (line, frow[~same])
     assert lines[0].split(",")[2:10] == ["inf", "-inf", "nan", "0", "1", "1e+10", "0.00001",
                                          "123456789"]
+
+
+def test_robot_description_recorded_after_joint_states(tmp_path):
+    """joint_states before the (late) robot_description are held back, not lost."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from singularity_monitor.bag import BagWriter
+    from singularity_monitor.cli import main
+
+    w = BagWriter(tmp_path / "late")
+    w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+    w.add_topic("/robot_description", "std_msgs/msg/String")
+    for k in range(30):
+        if k == 20:
+            w.write("/robot_description", serialize_message(String(data=pr2_arm_text())),
+                    T0 + k * 10_000_000 - 1)
+        w.write("/joint_states", serialize_message(_js(PR2_JOINTS, _q(k), k)),
+                T0 + k * 10_000_000)
+    w.close()
+    assert main(["replay", str(tmp_path / "late"), "--out", str(tmp_path / "o"),
+                 "--no-plots"]) == 0
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["ticks"] == 30 and s["messages"] == 30
+    assert read_stamps(tmp_path / "o" / "margins.csv")[0, 1] == T0
