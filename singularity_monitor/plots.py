@@ -160,10 +160,10 @@ def offset_plot(path: Path, t: np.ndarray, nominal: np.ndarray,
     for k, (label, lam) in enumerate(perturbed.items()):
         ax.plot(t, lam, lw=1.2, color=f"C{k}", label=label)
     top = max(float(np.max(nominal)), max(float(np.max(v)) for v in perturbed.values()))
-    ax.set_ylim(0, max(top * 1.05, lambda_0 * 2))
+    ax.set_ylim(0, max(top * 1.3, lambda_0 * 2))  # headroom: the legend sits above the curves
     ax.fill_between(t, 0, lambda_0, color="red", alpha=0.08)
     ax.set_title(title)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="upper center", ncol=3)
     return _save(fig, Path(path))
 
 

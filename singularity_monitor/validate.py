@@ -227,7 +227,10 @@ def validate(traj: Trajectory, out_dir, factors: Sequence[float] = FACTORS,
         from singularity_monitor import plots as P
 
         for fname, runs, nominal, title in perturbed_plots:
-            curves = {f"{r['factor']:g} × bound ({r['offset']:+.4g})": r["_lam"] for r in runs}
+            unit = "m" if fname == "offsets_geometry.png" and summary[
+                "bottleneck_virtual_joint"]["unit"] == "m" else "rad"
+            curves = {f"{r['factor']:g} × bound ({r['offset']:+.4g} {unit})": r["_lam"]
+                      for r in runs}
             files.append(P.offset_plot(out_dir / fname, t, nominal, curves, l0, title))
         short = [P._short(x) for x in names]
         files.append(P.exact_ratio_plot(out_dir / "exact_ratio.png", short, ratio,
