@@ -24,7 +24,10 @@ def _plt():
 
 
 def _short(name: str) -> str:
-    """'l_elbow_flex_joint' -> 'elbow_flex' (legend labels)."""
+    """'l_elbow_flex_joint' -> 'elbow_flex', 'l_elbow_flex_joint/tz' -> 'elbow_flex/tz'."""
+    if "/" in name:
+        head, tail = name.rsplit("/", 1)
+        return f"{_short(head)}/{tail}"
     s = name[2:] if name[:2] in ("l_", "r_") else name
     return s[:-6] if s.endswith("_joint") else s
 
@@ -170,7 +173,7 @@ def offset_plot(path: Path, t: np.ndarray, nominal: np.ndarray,
 def exact_ratio_plot(path: Path, names: Sequence[str], ratios: np.ndarray, title: str) -> str:
     """Box plot of first-order bound / exact margin per joint (1 = exact; > 1 optimistic)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(max(6, 0.55 * len(names) + 2), 4.5))
+    fig, ax = plt.subplots(figsize=(min(max(6, 0.3 * len(names) + 2), 16), 5))
     data = [r[np.isfinite(r)] for r in ratios.T]
     keep = [k for k, d in enumerate(data) if d.size]
     if keep:

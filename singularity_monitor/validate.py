@@ -235,7 +235,7 @@ def validate(traj: Trajectory, out_dir, factors: Sequence[float] = FACTORS,
         short = [P._short(x) for x in names]
         files.append(P.exact_ratio_plot(out_dir / "exact_ratio.png", short, ratio,
                                         f"First-order bound vs exact margin over {len(steps)} "
-                                        "steps (> 1: optimistic)"))
+                                        "steps (> 1: optimistic; coordinates without a crossing in range omitted)"))
     files.append("summary.json")
     summary["files"] = files
     write_json(out_dir / "summary.json", summary)
