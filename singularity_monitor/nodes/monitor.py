@@ -232,7 +232,23 @@ class MonitorNode(Node):
         self._geom_msg, self._geom_pos, self._geom_vel = _joint_state_out(
             self.state.virtual_keys if model is not None else ())
 
+    #: at most this many queued joint_states are taken per executor wake-up (see _on_joint_state)
+    DRAIN_MAX = 50
+
     def _on_joint_state(self, msg: JointState) -> None:
+        """One message, then any already queued ones: a node that fell behind catches up
+        without an executor round trip per message (rclpy's executor wake-up costs far more
+        than a tick)."""
+        self._tick(msg)
+        sub = self._js_sub
+        for _ in range(self.DRAIN_MAX):
+            with sub.handle:
+                taken = sub.handle.take_message(JointState, False)
+            if taken is None:
+                return
+            self._tick(taken[0])
+
+    def _tick(self, msg: JointState) -> None:
         state = self.state
         m = state.on_joint_state(msg.name, msg.position, time.monotonic())
         if m is None:
