@@ -84,3 +84,35 @@ def _bind_negative_values(argv: list[str], options: Sequence[str]) -> list[str]:
             out.append(argv[k])
             k += 1
     return out
+
+
+def _console(command: str) -> int:
+    return main([command] + sys.argv[1:])
+
+
+def analyze_main() -> int:
+    return _console("analyze")
+
+
+def monitor_main() -> int:
+    return _console("monitor")
+
+
+def tracer_main() -> int:
+    return _console("tracer")
+
+
+def replay_main() -> int:
+    return _console("replay")
+
+
+def play_main() -> int:
+    return _console("play")
+
+
+def validate_main() -> int:
+    return _console("validate")
+
+
+def demo_main() -> int:
+    return _console("demo")
