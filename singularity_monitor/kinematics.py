@@ -132,6 +132,37 @@ def reference_jacobian(jac: np.ndarray, tip: np.ndarray, real: np.ndarray, refer
 
 
 @_jit
+def _gram_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
+                 prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray,
+                 reference: int) -> tuple:
+    """Kinematics at q and J J^T of the real columns on the selected rows (eq. 4, 5).
+
+    Returns (J J^T (rows, rows), spatial Jacobian of every column, frames, tip pose).
+    """
+    m = q.shape[0]
+    nreal = 0
+    for c in range(m):
+        if real[c]:
+            nreal += 1
+    nr = rows.shape[0]
+    jac = np.empty((6, m))
+    frames = np.empty((m + 1, 4, 4))
+    tip = np.empty((4, 4))
+    poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
+    jr = np.empty((6, nreal))
+    reference_jacobian(jac, tip, real, reference, jr)
+    a = np.empty((nr, nr))
+    for i in range(nr):
+        for j in range(i, nr):
+            s = 0.0
+            for c in range(nreal):
+                s += jr[rows[i], c] * jr[rows[j], c]
+            a[i, j] = s
+            a[j, i] = s
+    return a, jac, frames, tip
+
+
+@_jit
 def _generator(g: np.ndarray, suffix: np.ndarray, si: int, xt: np.ndarray, xf: np.ndarray,
                p: np.ndarray, reference: int, mult: int, m: np.ndarray) -> tuple:
     """One-sided derivatives of lambda_min along one generator twist g (eq. 11 / eq. 14).
@@ -203,28 +234,9 @@ def margins_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0:
     formed in O(n) by suffix sums: lambda'_j = 2 x^T [xi'_j, sum_{c>j} y_c xi'_c], y = J^T x.
     """
     m = q.shape[0]
-    nreal = 0
-    for c in range(m):
-        if real[c]:
-            nreal += 1
     nr = rows.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    jr = np.empty((6, nreal))
-    reference_jacobian(jac, tip, real, reference, jr)
+    a, jac, frames, tip = _gram_kernel(q, twists, frames0, tip0, prismatic, real, rows, reference)
     p = tip[:3, 3].copy()
-
-    # J J^T on the selected rows and its eigen-decomposition (eq. 5).
-    a = np.zeros((nr, nr))
-    for i in range(nr):
-        for j in range(i, nr):
-            s = 0.0
-            for c in range(nreal):
-                s += jr[rows[i], c] * jr[rows[j], c]
-            a[i, j] = s
-            a[j, i] = s
     w, vec = np.linalg.eigh(a)
     for i in range(nr):
         eig_out[i] = w[i]
@@ -303,26 +315,7 @@ def lambda_min_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, ti
                       prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray,
                       reference: int) -> float:
     """lambda_min of J J^T alone (for root finding and perturbed trajectories)."""
-    m = q.shape[0]
-    nreal = 0
-    for c in range(m):
-        if real[c]:
-            nreal += 1
-    nr = rows.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    jr = np.empty((6, nreal))
-    reference_jacobian(jac, tip, real, reference, jr)
-    a = np.zeros((nr, nr))
-    for i in range(nr):
-        for j in range(i, nr):
-            s = 0.0
-            for c in range(nreal):
-                s += jr[rows[i], c] * jr[rows[j], c]
-            a[i, j] = s
-            a[j, i] = s
+    a, _, _, _ = _gram_kernel(q, twists, frames0, tip0, prismatic, real, rows, reference)
     return np.linalg.eigvalsh(a)[0]
 
 
