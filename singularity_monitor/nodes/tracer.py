@@ -34,6 +34,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from singularity_monitor import resources
+from singularity_monitor.nodes.ros_util import ROBOT_DESCRIPTION_QOS
 from singularity_monitor.tracer import (Lissajous, QpSettings, StepResult, Tracer, TracerError,
                                         tip_position)
 from singularity_monitor.urdf import UrdfError, load_urdf
@@ -43,13 +44,11 @@ JOINT_STATES_TOPIC = "joint_states"
 TARGET_TOPIC = "~/target"
 ROBOT_DESCRIPTION_TOPIC = "robot_description"
 
-#: reliable so a reliable recorder/subscriber matches; depth 100 (1 s at 100 Hz).
+#: reliable so a reliable recorder/subscriber matches; depth 100 (1 s at 100 Hz). The
+#: robot_description QoS is the shared latched one (what robot_state_publisher offers).
 JOINT_STATES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                               reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.VOLATILE)
-ROBOT_DESCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                   reliability=ReliabilityPolicy.RELIABLE,
-                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def default_parameters() -> dict[str, Any]:
