@@ -1,7 +1,8 @@
 """Fast CSV text for large numeric tables (the replay's margins.csv).
 
 :func:`format_rows` turns an int64 block and a float64 block (same number of rows) into the bytes
-of CSV lines, compiled with numba and parallel over rows: about 10x faster than ``np.savetxt``.
+of CSV lines, compiled with numba (~35 ns per float); :func:`write_rows` writes them to a file in
+~4 MB pieces formatted into one reused buffer (no copies).
 Floats are written with 10 significant digits, the shortest of positional or scientific form like
 ``%.10g`` (trailing zeros dropped), ``inf``/``-inf``/``nan`` for non-finite values; Python's
 ``float()`` reads every value back within 5e-10 relative.
@@ -18,7 +19,7 @@ import threading
 import numba as nb
 import numpy as np
 
-__all__ = ["CsvWriter", "format_rows", "SIGNIFICANT_DIGITS"]
+__all__ = ["CsvWriter", "format_rows", "write_rows", "SIGNIFICANT_DIGITS"]
 
 SIGNIFICANT_DIGITS = 10
 _INT_WIDTH = 21   # '-' + 19 digits + ','
@@ -55,138 +56,202 @@ def _decompose(x):
     return r, e + shift
 
 
+# floor(log10(2**k)) for every biased binary exponent k of a normal double, computed exactly as
+# _decompose does (frexp exponent - 1 == biased exponent - 1023).
+_E10 = np.array([int(math.floor((k - 1023) * 0.30102999566398120)) for k in range(2048)],
+                dtype=np.int64)
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _put_uint(out, p, v):
+    """Decimal digits of v (uint64) at out[p:], returns the new p."""
+    n = 1
+    t = v
+    ten = np.uint64(10)
+    while t >= ten:
+        t //= ten
+        n += 1
+    for i in range(n - 1, -1, -1):
+        out[p + i] = 48 + v % ten
+        v //= ten
+    return p + n
+
+
 @nb.njit(cache=True, nogil=True)
-def _format(ints, floats, slots):
+def _format(ints, floats, out):
+    """CSV text of the rows into ``out`` (large enough for the widest rows); returns its length.
+    Floats: same digits as :func:`_decompose` (the 10-digit rounding), the normal-range exponent
+    read from the bits instead of frexp/floor; the digits come from 32-bit integer arithmetic."""
     n, a = ints.shape
     b = floats.shape[1]
-    width = a * _INT_WIDTH + b * _FLOAT_WIDTH + 1
-    lengths = np.empty(n, dtype=np.int64)
-    dig = np.empty(24, dtype=np.uint8)
+    bits = floats.view(np.int64)
+    dig = np.empty(16, dtype=np.uint8)
+    p = 0
     for row in range(n):
-        start = row * width
-        p = start
         for j in range(a):
             v = ints[row, j]
             if v < 0:
-                slots[p] = 45
+                out[p] = 45
                 p += 1
-                v = -v
-            k = 0
-            while True:
-                dig[k] = 48 + v % 10
-                v //= 10
-                k += 1
-                if v == 0:
-                    break
-            for i in range(k):
-                slots[p + i] = dig[k - 1 - i]
-            p += k
-            slots[p] = 44
+                u = np.uint64(-(v + 1)) + np.uint64(1)
+            else:
+                u = np.uint64(v)
+            p = _put_uint(out, p, u)
+            out[p] = 44
             p += 1
         for j in range(b):
             x = floats[row, j]
-            if x != x:
-                slots[p] = 110
-                slots[p + 1] = 97
-                slots[p + 2] = 110
-                p += 3
-            elif x == 0.0:
-                slots[p] = 48
-                p += 1
-            else:
-                if x < 0:
-                    slots[p] = 45
-                    p += 1
-                    x = -x
-                if x == np.inf:
-                    slots[p] = 105
-                    slots[p + 1] = 110
-                    slots[p + 2] = 102
+            bx = bits[row, j]
+            ex = (bx >> 52) & 0x7FF
+            if ex == 0x7FF:
+                if x != x:
+                    out[p] = 110
+                    out[p + 1] = 97
+                    out[p + 2] = 110
                     p += 3
                 else:
-                    r, e = _decompose(x)
-                    u = np.uint64(r)
-                    for i in range(8, -1, -2):
-                        d = u % np.uint64(100)
-                        u = u // np.uint64(100)
-                        dig[i] = _PAIRS[2 * d]
-                        dig[i + 1] = _PAIRS[2 * d + 1]
-                    nd = 10
-                    while nd > 1 and dig[nd - 1] == 48:
-                        nd -= 1
-                    if -5 <= e < 10:
-                        if e >= 0:
-                            for i in range(e + 1):
-                                slots[p] = dig[i] if i < nd else 48
-                                p += 1
-                            if nd > e + 1:
-                                slots[p] = 46
-                                p += 1
-                                for i in range(e + 1, nd):
-                                    slots[p] = dig[i]
-                                    p += 1
-                        else:
-                            slots[p] = 48
-                            slots[p + 1] = 46
-                            p += 2
-                            for i in range(-e - 1):
-                                slots[p] = 48
-                                p += 1
-                            for i in range(nd):
-                                slots[p] = dig[i]
-                                p += 1
-                    else:
-                        slots[p] = dig[0]
+                    if x < 0:
+                        out[p] = 45
                         p += 1
-                        if nd > 1:
-                            slots[p] = 46
+                    out[p] = 105
+                    out[p + 1] = 110
+                    out[p + 2] = 102
+                    p += 3
+                out[p] = 44
+                p += 1
+                continue
+            if x == 0.0:
+                out[p] = 48
+                out[p + 1] = 44
+                p += 2
+                continue
+            if x < 0:
+                out[p] = 45
+                p += 1
+                x = -x
+            if ex == 0:
+                r, e = _decompose(x)
+            else:
+                e = _E10[ex]
+                if x >= _POW10[e + 331]:
+                    e += 1
+                m = x / _POW10[e + 330]
+                if e >= 308:
+                    m -= 5e-10
+                r = np.int64(m * 1e9 + 0.5)
+                if r >= 10_000_000_000:
+                    r = (r + 5) // 10
+                    e += 1
+                elif r < 1_000_000_000:
+                    r = np.int64(m * 1e10 + 0.5)
+                    e -= 1
+                    if r >= 10_000_000_000:  # pragma: no cover - rounding edge
+                        r = (r + 5) // 10
+                        e += 1
+            # 10 digits: r = hi * 100000 + lo, each half in 32-bit arithmetic
+            hi = np.uint32(r // 100000)
+            lo = np.uint32(r - np.int64(hi) * 100000)
+            nd = 10
+            if lo == 0:
+                nd = 5
+                while hi % np.uint32(10) == 0:
+                    hi //= np.uint32(10)
+                    nd -= 1
+                for i in range(nd - 1, -1, -1):
+                    dig[i] = 48 + hi % np.uint32(10)
+                    hi //= np.uint32(10)
+            else:
+                while lo % np.uint32(10) == 0:
+                    lo //= np.uint32(10)
+                    nd -= 1
+                for i in range(nd - 1, 4, -1):
+                    dig[i] = 48 + lo % np.uint32(10)
+                    lo //= np.uint32(10)
+                for i in range(4, -1, -1):
+                    dig[i] = 48 + hi % np.uint32(10)
+                    hi //= np.uint32(10)
+            if -5 <= e < 10:
+                if e >= 0:
+                    for i in range(e + 1):
+                        out[p] = dig[i] if i < nd else 48
+                        p += 1
+                    if nd > e + 1:
+                        out[p] = 46
+                        p += 1
+                        for i in range(e + 1, nd):
+                            out[p] = dig[i]
                             p += 1
-                            for i in range(1, nd):
-                                slots[p] = dig[i]
-                                p += 1
-                        slots[p] = 101
-                        slots[p + 1] = 45 if e < 0 else 43
-                        p += 2
-                        if e < 0:
-                            e = -e
-                        slots[p] = 48 + e // 100
-                        p += 1 if e >= 100 else 0
-                        slots[p] = 48 + (e // 10) % 10
-                        slots[p + 1] = 48 + e % 10
-                        p += 2
-            slots[p] = 44
+                else:
+                    out[p] = 48
+                    out[p + 1] = 46
+                    p += 2
+                    for i in range(-e - 1):
+                        out[p] = 48
+                        p += 1
+                    for i in range(nd):
+                        out[p] = dig[i]
+                        p += 1
+            else:
+                out[p] = dig[0]
+                p += 1
+                if nd > 1:
+                    out[p] = 46
+                    p += 1
+                    for i in range(1, nd):
+                        out[p] = dig[i]
+                        p += 1
+                out[p] = 101
+                out[p + 1] = 45 if e < 0 else 43
+                p += 2
+                if e < 0:
+                    e = -e
+                out[p] = 48 + e // 100
+                p += 1 if e >= 100 else 0
+                out[p] = 48 + (e // 10) % 10
+                out[p + 1] = 48 + e % 10
+                p += 2
+            out[p] = 44
             p += 1
-        slots[p - 1] = 10  # the last comma becomes the newline
-        lengths[row] = p - start
-    total = 0
-    for row in range(n):
-        total += lengths[row]
-    out = np.empty(total, dtype=np.uint8)
-    q = 0
-    for row in range(n):
-        start = row * width
-        for k in range(lengths[row]):
-            out[q + k] = slots[start + k]
-        q += lengths[row]
-    return out
+        out[p - 1] = 10  # the last comma becomes the newline
+    return p
 
 
-def format_rows(ints: np.ndarray, floats: np.ndarray) -> bytes:
-    """CSV lines (``\\n``-terminated) of ``ints`` (N, a) followed by ``floats`` (N, b)."""
+def _row_width(ints, floats) -> int:
+    return ints.shape[1] * _INT_WIDTH + floats.shape[1] * _FLOAT_WIDTH + 1
+
+
+def _check(ints, floats):
     ints = np.ascontiguousarray(ints, dtype=np.int64)
     floats = np.ascontiguousarray(floats, dtype=np.float64)
     if ints.ndim != 2 or floats.ndim != 2 or ints.shape[0] != floats.shape[0]:
         raise ValueError("format_rows: expected 2-D blocks with the same number of rows")
+    if ints.shape[0] and ints.shape[1] + floats.shape[1] == 0:
+        raise ValueError("format_rows: no columns")
+    return ints, floats
+
+
+def format_rows(ints: np.ndarray, floats: np.ndarray) -> bytes:
+    """CSV lines (``\\n``-terminated) of ``ints`` (N, a) followed by ``floats`` (N, b)."""
+    ints, floats = _check(ints, floats)
     if ints.shape[0] == 0:
         return b""
-    if ints.shape[1] + floats.shape[1] == 0:
-        raise ValueError("format_rows: no columns")
-    width = ints.shape[1] * _INT_WIDTH + floats.shape[1] * _FLOAT_WIDTH + 1
-    block = max(1, min(ints.shape[0], _BLOCK_BYTES // width))
-    slots = np.empty(block * width, dtype=np.uint8)  # reused: no page faults after the first
-    parts = [_format(ints[k:k + block], floats[k:k + block], slots).tobytes()
-             for k in range(0, ints.shape[0], block)]
-    return b"".join(parts)
+    out = np.empty(ints.shape[0] * _row_width(ints, floats), dtype=np.uint8)
+    return out[:_format(ints, floats, out)].tobytes()
+
+
+def write_rows(fh, ints: np.ndarray, floats: np.ndarray, buf: np.ndarray | None = None
+               ) -> np.ndarray:
+    """Write the CSV lines of the rows to ``fh`` piece by piece (about 4 MB each, formatted
+    into ``buf``, reused: the text stays in cache and nothing is copied); returns the buffer."""
+    ints, floats = _check(ints, floats)
+    width = _row_width(ints, floats)
+    block = max(1, _BLOCK_BYTES // width)
+    if buf is None or buf.shape[0] < block * width:
+        buf = np.empty(block * width, dtype=np.uint8)
+    for k in range(0, ints.shape[0], block):
+        length = _format(ints[k:k + block], floats[k:k + block], buf)
+        fh.write(memoryview(buf)[:length])
+    return buf
 
 
 class CsvWriter:
@@ -197,6 +262,7 @@ class CsvWriter:
         self._fh = fh
         self._q: "queue.Queue" = queue.Queue(maxsize=2)
         self._error: BaseException | None = None
+        self._buf = None
         fh.write((header + "\n").encode())
         self._thread = threading.Thread(target=self._run, name="csv_writer", daemon=True)
         self._thread.start()
@@ -208,7 +274,7 @@ class CsvWriter:
                 return
             if self._error is None:
                 try:
-                    self._fh.write(format_rows(*item))
+                    self._buf = write_rows(self._fh, *item, buf=self._buf)
                 except BaseException as exc:  # noqa: BLE001 - re-raised in the caller
                     self._error = exc
 
