@@ -19,7 +19,6 @@ or from :func:`encode` (mcap_ros2's pure-Python CDR encoder, driven by the same 
 """
 from __future__ import annotations
 
-import heapq
 import io
 import os
 import re
@@ -32,16 +31,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Optional
 
+import numpy as np
 import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Footer, Message, Schema
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import breakup_chunk, get_chunk_data_stream
 from mcap.writer import CompressionType, IndexType, Writer
 
 __all__ = [
     "BagError",
     "BagReader",
+    "MessageBatch",
     "BagWriter",
     "ReadReport",
     "DEFAULT_CHUNK_SIZE",
@@ -571,7 +572,7 @@ class _Scan:
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
 
-    def units(self) -> Iterator[tuple[bool, list[Message]]]:
+    def units(self) -> Iterator[tuple[bool, "_Unit"]]:
         """Yields (is_chunk, messages) per complete chunk (or loose message), in file order."""
         rep = self.report
         size = self.path.stat().st_size
@@ -620,19 +621,23 @@ class _Scan:
                 if unit is not None:
                     yield opcode == Opcode.CHUNK, unit
 
-    def _record(self, opcode: int, body: bytes) -> Optional[list[Message]]:
+    def _record(self, opcode: int, body: bytes) -> Optional["_Unit"]:
         if opcode == Opcode.CHUNK:
             chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
-            msgs = []
-            for rec in breakup_chunk(chunk, validate_crc=True):
-                if isinstance(rec, Message):
-                    msgs.append(rec)
-                else:
-                    self._definition(rec)
+            stream, size = get_chunk_data_stream(chunk, validate_crc=True)
+            unit = _Unit.scan(stream.read(size) if size else b"")
+            if unit is None:  # definitions or damage inside: mcap's record parser
+                msgs = []
+                for rec in breakup_chunk(chunk, validate_crc=True):
+                    if isinstance(rec, Message):
+                        msgs.append(rec)
+                    else:
+                        self._definition(rec)
+                unit = _Unit.of(msgs)
             self.report.chunks += 1
-            return msgs
+            return unit
         if opcode == Opcode.MESSAGE:
-            return [Message.read(ReadDataStream(io.BytesIO(body)), len(body))]
+            return _Unit.of([Message.read(ReadDataStream(io.BytesIO(body)), len(body))])
         if opcode == Opcode.SCHEMA:
             self._definition(Schema.read(ReadDataStream(io.BytesIO(body))))
         elif opcode == Opcode.CHANNEL:
@@ -646,6 +651,99 @@ class _Scan:
             self.schemas.setdefault(rec.id, rec)
         elif isinstance(rec, Channel):
             self.channels.setdefault(rec.id, rec)
+
+
+class _Unit:
+    """Messages of one chunk (or one loose message): their data are byte ranges of ``buf``."""
+
+    __slots__ = ("buf", "offset", "length", "log_time", "channel")
+
+    def __init__(self, buf, offset, length, log_time, channel):
+        self.buf, self.offset, self.length = buf, offset, length
+        self.log_time, self.channel = log_time, channel
+
+    @property
+    def count(self) -> int:
+        return self.offset.shape[0]
+
+    @staticmethod
+    def scan(data: bytes) -> Optional["_Unit"]:
+        """The messages of a chunk's uncompressed records in one compiled pass; None when the
+        chunk holds schema/channel records or anything odd (the general path handles it)."""
+        from singularity_monitor import mcapscan as K
+
+        buf = np.frombuffer(data, dtype=np.uint8)
+        for cap in (len(data) // 31 + 16, len(data) // 9 + 1):
+            arrays = [np.empty(cap, dtype=np.int64) for _ in range(5)]
+            n = K.scan_records(buf, *arrays)
+            if n >= 0 or cap > len(data) // 9:
+                break
+        if n < 0:
+            return None
+        op, start, length, channel, log_time = (a[:n] for a in arrays)
+        if np.any((op == K.SCHEMA) | (op == K.CHANNEL)):
+            return None
+        m = op == K.MESSAGE
+        return _Unit(buf, start[m] + 22, length[m] - 22, log_time[m], channel[m])
+
+    @staticmethod
+    def of(msgs: list) -> "_Unit":
+        length = np.array([len(m.data) for m in msgs], dtype=np.int64)
+        offset = np.zeros(len(msgs), dtype=np.int64)
+        np.cumsum(length[:-1], out=offset[1:])
+        return _Unit(np.frombuffer(b"".join(m.data for m in msgs), dtype=np.uint8), offset,
+                     length, np.array([m.log_time for m in msgs], dtype=np.int64),
+                     np.array([m.channel_id for m in msgs], dtype=np.int64))
+
+
+class MessageBatch:
+    """Messages in log-time order (see :meth:`BagReader.batches`): message ``i`` is on topic
+    ``entries[topic[i]]`` (topic name, schema, file index), logged at ``log_time[i]``, its CDR
+    bytes are ``buf[offset[i]:offset[i] + length[i]]``."""
+
+    __slots__ = ("buf", "offset", "length", "log_time", "topic", "entries")
+
+    def __init__(self, buf, offset, length, log_time, topic, entries):
+        self.buf, self.offset, self.length = buf, offset, length
+        self.log_time, self.topic, self.entries = log_time, topic, entries
+
+    def __len__(self) -> int:
+        return self.offset.shape[0]
+
+    def take(self, a: int, b: int) -> "MessageBatch":
+        return MessageBatch(self.buf, self.offset[a:b], self.length[a:b], self.log_time[a:b],
+                            self.topic[a:b], self.entries)
+
+    def data(self, i: int) -> bytes:
+        o = int(self.offset[i])
+        return self.buf[o:o + int(self.length[i])].tobytes()
+
+    def compact(self) -> "MessageBatch":
+        """The same messages with a buffer holding only their bytes."""
+        from singularity_monitor import mcapscan as K
+
+        out = np.empty(int(self.length.sum()), dtype=np.uint8)
+        offset = K.gather(self.buf, self.offset, self.length, out)
+        return MessageBatch(out, offset, self.length, self.log_time, self.topic, self.entries)
+
+    def then(self, other: "MessageBatch") -> "MessageBatch":
+        """These messages, then ``other``'s, stably sorted by log time (the order a heap keyed
+        by (log time, arrival) gives)."""
+        a = self.compact()
+        buf = np.concatenate([a.buf, other.buf])
+        out = MessageBatch(buf, np.concatenate([a.offset, other.offset + a.buf.shape[0]]),
+                           np.concatenate([a.length, other.length]),
+                           np.concatenate([a.log_time, other.log_time]),
+                           np.concatenate([a.topic, other.topic]), self.entries)
+        return out.sorted()
+
+    def sorted(self) -> "MessageBatch":
+        lt = self.log_time
+        if lt.shape[0] < 2 or bool(np.all(lt[1:] >= lt[:-1])):
+            return self
+        k = np.argsort(lt, kind="stable")
+        return MessageBatch(self.buf, self.offset[k], self.length[k], lt[k], self.topic[k],
+                            self.entries)
 
 
 def _summary(path: Path):
@@ -777,38 +875,71 @@ class BagReader:
         pass
 
     # -- internals ---------------------------------------------------------------------------
-    def _iter(self, topics):
+    def batches(self, topics=None) -> Iterator[MessageBatch]:
+        """Like :meth:`messages`, a few thousand messages at a time (about one chunk per batch):
+        the same messages in the same order, without a Python object per message."""
         wanted = None if topics is None else {_topic_name(t) for t in topics} | set(topics)
         report = ReadReport()
         self.report = report
+        entries: list = []  # (topic, schema, file index) per topic index
         for fi, path in enumerate(self.files):
             scan = _Scan(path, report)
             marks = _summary_watermarks(path)
-            heap: list = []
-            seq = 0
+            index: dict[int, int] = {}  # channel id -> topic index (-1: not wanted)
+            pool: Optional[MessageBatch] = None
             ci = -1
-            for is_chunk, msgs in scan.units():
+            for is_chunk, unit in scan.units():
                 ci += is_chunk
+                if not unit.count:
+                    continue
                 # Everything older than the earliest message still unread can go out now.
-                if msgs:
-                    low = marks[ci] if is_chunk and marks is not None and ci < len(marks) \
-                        else min(m.log_time for m in msgs)
-                    while heap and heap[0][0] <= low:
-                        item = heapq.heappop(heap)
-                        yield self._emit(report, *item[2:])
-                for m in msgs:
-                    ch = scan.channels.get(m.channel_id)
-                    if ch is None or (wanted is not None and ch.topic not in wanted):
+                low = marks[ci] if is_chunk and marks is not None and ci < len(marks) \
+                    else int(unit.log_time.min())
+                if pool is not None:
+                    k = int(np.searchsorted(pool.log_time, low, side="right"))
+                    if k:
+                        yield self._emit_batch(report, pool.take(0, k))
+                        pool = pool.take(k, len(pool)) if k < len(pool) else None
+                ids = np.unique(unit.channel)
+                for cid in ids.tolist():
+                    if cid not in index:
+                        ch = scan.channels.get(cid)
+                        if ch is None or (wanted is not None and ch.topic not in wanted):
+                            index[cid] = -1
+                            continue
+                        entries.append((ch.topic, scan.schemas.get(ch.schema_id), fi))
+                        index[cid] = len(entries) - 1
+                if len(ids) == 1:
+                    topic = np.full(unit.count, index[int(ids[0])], dtype=np.int64)
+                else:
+                    lut = np.array([index[c] for c in ids.tolist()], dtype=np.int64)
+                    topic = lut[np.searchsorted(ids, unit.channel)]
+                keep = topic >= 0
+                if not keep.all():
+                    if not keep.any():
                         continue
-                    heapq.heappush(heap, (m.log_time, seq, ch.topic,
-                                          scan.schemas.get(ch.schema_id), fi, m.log_time, m.data))
-                    seq += 1
-            while heap:
-                item = heapq.heappop(heap)
-                yield self._emit(report, *item[2:])
+                    new = MessageBatch(unit.buf, unit.offset[keep], unit.length[keep],
+                                       unit.log_time[keep], topic[keep], entries)
+                else:
+                    new = MessageBatch(unit.buf, unit.offset, unit.length, unit.log_time,
+                                       topic, entries)
+                pool = new.sorted() if pool is None else pool.then(new)
+            if pool is not None:
+                yield self._emit_batch(report, pool)
+
+    def _iter(self, topics):
+        for batch in self.batches(topics):
+            buf, entries = batch.buf, batch.entries
+            for t, o, n, lt in zip(batch.topic.tolist(), batch.offset.tolist(),
+                                   batch.length.tolist(), batch.log_time.tolist()):
+                topic, schema, fi = entries[t]
+                yield topic, schema, fi, lt, buf[o:o + n].tobytes()
 
     @staticmethod
-    def _emit(report: ReadReport, topic, schema, fi, log_time, data):
-        report.messages += 1
-        report.counts[topic] = report.counts.get(topic, 0) + 1
-        return topic, schema, fi, log_time, data
+    def _emit_batch(report: ReadReport, batch: MessageBatch) -> MessageBatch:
+        report.messages += len(batch)
+        counts = np.bincount(batch.topic, minlength=len(batch.entries))
+        for t in np.flatnonzero(counts).tolist():
+            topic = batch.entries[t][0]
+            report.counts[topic] = report.counts.get(topic, 0) + int(counts[t])
+        return batch
