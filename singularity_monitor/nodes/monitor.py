@@ -18,25 +18,39 @@ Publishes: ``/diagnostics`` (every publish_period), and per tick ``~/lambda_min`
 (std_msgs/Float64), ``~/joint_margins`` and ``~/geometry_margins`` (sensor_msgs/JointState:
 name = element, position = margin, velocity = dlambda, header.stamp = the source joint_states
 stamp). See docs/monitor.md.
+
+Threads: joint_states is not served by the executor. A thread owned by the node
+(:class:`~singularity_monitor.nodes.fast_io.DedicatedSubscription`) waits on a wait set holding
+only that subscription (plus a stop and a SIGINT guard condition), takes every queued message
+as CDR bytes, decodes stamp / names / positions with
+:func:`singularity_monitor.replay.decode_joint_state`, runs the tick and publishes the three
+per-tick messages pre-serialised. Everything else (parameter services, the diagnostics timer,
+the robot_description subscription) runs on whatever executor the node is added to. Model
+swaps and the diagnostics window are guarded by one lock shared with the tick thread. The
+thread stops in :meth:`MonitorNode.destroy_node` and on context shutdown.
 """
 from __future__ import annotations
 
-import array
+import struct
+import threading
 import time
-from typing import Iterable, Optional
+from typing import Optional
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
 from singularity_monitor.diagnostics import Status
 from singularity_monitor.monitor_core import DEFAULT_NODE_NAME, MonitorConfig, MonitorState
 from singularity_monitor.nodes import ros_util as U
+from singularity_monitor.nodes.fast_io import CdrFloat64Out, CdrJointStateOut, \
+    DedicatedSubscription
+from singularity_monitor.replay import _HEAD, _NameCache, decode_joint_state
 
 #: Parameters whose change rebuilds the model.
 MODEL_PARAMETERS = ("base_link", "tip_link", "lambda_0", "reference", "rows", "locations")
@@ -79,15 +93,10 @@ def _descriptors() -> dict:
     }
 
 
-def _joint_state_out(names: Iterable[str]) -> tuple[JointState, np.ndarray, np.ndarray]:
-    """A preallocated JointState and numpy views on its position / velocity buffers."""
-    names = list(names)
-    msg = JointState()
-    msg.name = names
-    msg.position = array.array("d", [0.0] * len(names))
-    msg.velocity = array.array("d", [0.0] * len(names))
-    pos, vel = msg.position, msg.velocity  # the stored arrays (the setter may copy)
-    return msg, np.frombuffer(pos, dtype=np.float64), np.frombuffer(vel, dtype=np.float64)
+#: name-list cache of the joint_states decoder: reset when it holds this many distinct lists
+NAME_CACHE_MAX = 64
+#: how long destroy_node waits for the joint_states thread to end
+THREAD_JOIN_S = 2.0
 
 
 class MonitorNode(Node):
@@ -114,13 +123,16 @@ class MonitorNode(Node):
             self.destroy_node()
             raise ValueError(str(exc)) from None
         self.state = MonitorState(config, node_name=self.get_name(), now=time.monotonic())
+        #: guards self.state between the tick thread and the executor (model swaps, window)
+        self._lock = threading.RLock()
 
         self._pub_lambda = self.create_publisher(Float64, LAMBDA_MIN_TOPIC, U.TICK_QOS)
         self._pub_joint = self.create_publisher(JointState, JOINT_MARGINS_TOPIC, U.TICK_QOS)
         self._pub_geometry = self.create_publisher(JointState, GEOMETRY_MARGINS_TOPIC, U.TICK_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                U.DIAGNOSTICS_QOS)
-        self._lambda_msg = Float64()
+        self._lambda_out = CdrFloat64Out()
+        self._name_cache = _NameCache()
         self._out_model = None
         self._prepare_outputs()
 
@@ -129,12 +141,22 @@ class MonitorNode(Node):
             self._apply_urdf(self._urdf_param)
         else:
             self._subscribe_urdf()
-        self._js_sub = self.create_subscription(JointState, JOINT_STATES_TOPIC,
-                                                self._on_joint_state, U.JOINT_STATES_QOS)
         self._timer = self.create_timer(config.publish_period, self._publish_diagnostics)
         self._pending: Optional[tuple] = None
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        # not self.create_subscription: the executor must not wait on / take from it as well
+        self._js: Optional[DedicatedSubscription] = DedicatedSubscription(
+            self, JointState, JOINT_STATES_TOPIC, U.JOINT_STATES_QOS, self._on_raw_joint_state,
+            self._on_tick_error, name=f"{self.get_name()}_joint_states")
+        self._js.start()
+
+    def destroy_node(self) -> None:
+        """Stop the joint_states thread (wake + join), then destroy the node as usual."""
+        js, self._js = getattr(self, "_js", None), None
+        if js is not None and not js.destroy(THREAD_JOIN_S):
+            self._log.warning(f"joint_states thread did not stop within {THREAD_JOIN_S} s")
+        super().destroy_node()
 
     # -- parameters --------------------------------------------------------------------------
     def _params(self) -> dict:
@@ -181,16 +203,19 @@ class MonitorNode(Node):
             self._urdf_param = urdf
             if urdf:
                 self._unsubscribe_urdf()
-                self.state.config = config
-                self._apply_urdf(urdf)
+                with self._lock:
+                    self.state.config = config
+                    self._apply_urdf(urdf)
             else:
                 self._subscribe_urdf()
-        if changed & set(MODEL_PARAMETERS) and not ("robot_description" in changed and urdf):
-            error = self.state.set_config(config, model)
-            if error:
-                self._log.error(error)
-        else:
-            self.state.update_uncertainty(config)
+        with self._lock:
+            if changed & set(MODEL_PARAMETERS) and not ("robot_description" in changed and urdf):
+                error = self.state.set_config(config, model)
+            else:
+                error = None
+                self.state.update_uncertainty(config)
+        if error:
+            self._log.error(error)
         if config.publish_period != old_period:
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(config.publish_period, self._publish_diagnostics)
@@ -212,69 +237,81 @@ class MonitorNode(Node):
         self._apply_urdf(msg.data)
 
     def _apply_urdf(self, text: str) -> None:
-        error = self.state.set_robot_description(text)
+        with self._lock:
+            error = self.state.set_robot_description(text)
+            model, robot_name = self.state.model, self.state.robot_name
         if error:
             self._log.error(error, throttle_duration_sec=LOG_THROTTLE_S)
-        else:
-            c = self.state.model.chain
-            self._log.info(f"model: {self.state.robot_name} {c.base_link} -> {c.tip_link}, "
-                           f"{len(self.state.model.joint_names)} joints, "
-                           f"{len(self.state.model.virtual_names)} virtual joints")
-            for note in self.state.model.notes:
+            return
+        c = model.chain
+        self._log.info(f"model: {robot_name} {c.base_link} -> {c.tip_link}, "
+                       f"{len(model.joint_names)} joints, {len(model.virtual_names)} virtual joints")
+        for note in model.notes:
+            # informational, except a chain that is singular everywhere (unusable as set up)
+            if "always singular" in note:
                 self._log.warning(note)
+            else:
+                self._log.info(note)
 
-    # -- per tick ----------------------------------------------------------------------------
+    # -- per tick (the joint_states thread) ---------------------------------------------------
     def _prepare_outputs(self) -> None:
+        """Pre-serialised per-tick messages for the current model (names fixed per model)."""
         model = self.state.model
         self._out_model = model
-        joints = model.joint_names if model is not None else ()
-        self._joint_msg, self._joint_pos, self._joint_vel = _joint_state_out(joints)
-        self._geom_msg, self._geom_pos, self._geom_vel = _joint_state_out(
-            self.state.virtual_keys if model is not None else ())
+        self._joint_out = CdrJointStateOut(model.joint_names if model is not None else ())
+        self._geom_out = CdrJointStateOut(self.state.virtual_keys if model is not None else ())
 
-    #: at most this many queued joint_states are taken per executor wake-up (see _on_joint_state)
-    DRAIN_MAX = 50
+    def _on_raw_joint_state(self, raw: bytes) -> None:
+        """One serialised joint_states message (called by the joint_states thread)."""
+        cache = self._name_cache
+        try:
+            _stamp, names, positions = decode_joint_state(raw, cache)
+            sec, nanosec = _HEAD.unpack_from(raw, 4)[:2]
+        except (ValueError, IndexError, struct.error):
+            # not little-endian CDR, or a case the fast decoder does not take (an empty name
+            # list on a fresh cache is IndexError there): let rclpy deserialise it
+            msg = deserialize_message(raw, JointState)
+            names, positions = msg.name, msg.position
+            sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+        if len(cache.names) > NAME_CACHE_MAX:
+            self._name_cache = _NameCache()
+        self._tick(names, positions, sec, nanosec)
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        """One message, then any already queued ones: a node that fell behind catches up
-        without an executor round trip per message (rclpy's executor wake-up costs far more
-        than a tick)."""
-        self._tick(msg)
-        sub = self._js_sub
-        for _ in range(self.DRAIN_MAX):
-            with sub.handle:
-                taken = sub.handle.take_message(JointState, False)
-            if taken is None:
-                return
-            self._tick(taken[0])
-
-    def _tick(self, msg: JointState) -> None:
-        state = self.state
-        m = state.on_joint_state(msg.name, msg.position, time.monotonic())
+    def _tick(self, names, positions, sec: int, nanosec: int) -> None:
+        with self._lock:
+            state = self.state
+            m = state.on_joint_state(names, positions, time.monotonic())
+            if m is None:
+                rejected = state.rejected
+            else:
+                if state.model is not self._out_model:
+                    self._prepare_outputs()
+                self._lambda_out.set(m.lambda_min)
+                jm, gm = self._joint_out, self._geom_out
+                jm.set_stamp(sec, nanosec)
+                jm.position[:] = m.joint_margin
+                jm.velocity[:] = m.joint_dlambda
+                gm.set_stamp(sec, nanosec)
+                gm.position[:] = m.virtual_margin
+                gm.velocity[:] = m.virtual_dlambda
+                lam, joint, geom = self._lambda_out.data(), jm.data(), gm.data()
         if m is None:
-            if state.rejected is not None:
-                self._log.warning(f"joint_states rejected: {state.rejected}",
+            if rejected is not None:
+                self._log.warning(f"joint_states rejected: {rejected}",
                                   throttle_duration_sec=LOG_THROTTLE_S)
             return
-        if state.model is not self._out_model:
-            self._prepare_outputs()
-        self._lambda_msg.data = m.lambda_min
-        self._pub_lambda.publish(self._lambda_msg)
-        stamp = msg.header.stamp
-        jm = self._joint_msg
-        jm.header.stamp = stamp
-        self._joint_pos[:] = m.joint_margin
-        self._joint_vel[:] = m.joint_dlambda
-        self._pub_joint.publish(jm)
-        gm = self._geom_msg
-        gm.header.stamp = stamp
-        self._geom_pos[:] = m.virtual_margin
-        self._geom_vel[:] = m.virtual_dlambda
-        self._pub_geometry.publish(gm)
+        self._pub_lambda.publish(lam)
+        self._pub_joint.publish(joint)
+        self._pub_geometry.publish(geom)
+
+    def _on_tick_error(self, exc: BaseException) -> None:
+        self._log.error(f"joint_states message not processed: {exc!r}",
+                        throttle_duration_sec=LOG_THROTTLE_S)
 
     # -- diagnostics -------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
-        statuses = self.state.take_statuses(time.monotonic())
+        with self._lock:
+            statuses = self.state.take_statuses(time.monotonic())
         out = DiagnosticArray()
         out.header.stamp = self.get_clock().now().to_msg()
         out.status = [to_msg(s) for s in statuses]

@@ -1,0 +1,202 @@
+"""Executor-free rclpy I/O for a high-rate topic: a dedicated subscription thread and
+pre-serialised output messages.
+
+Why: rclpy's SingleThreadedExecutor rebuilds its wait set (every subscription, timer and the
+six parameter services of a node) on every wake-up, which at 1 kHz costs several times the
+work of a monitor tick. :class:`DedicatedSubscription` waits on a wait set holding only one
+subscription and two guard conditions (stop, SIGINT), takes every queued message (serialised
+bytes) and hands it to a callback on its own thread. The subscription is created with the
+low-level ``_rclpy.Subscription`` (what ``Node.create_subscription`` wraps) and is *not*
+registered with the node, so no executor also waits on it (two consumers would race).
+
+:class:`CdrJointStateOut` / :class:`CdrFloat64Out` keep one serialised message each whose
+stamp and float64 arrays are written in place (numpy views on the CDR buffer), so publishing
+is ``publish(bytes)`` with no Python -> C message conversion and no name-string copies.
+"""
+from __future__ import annotations
+
+import struct
+import threading
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerGuardCondition
+
+#: wait timeout of the dedicated thread: the longest it takes to notice a context shutdown
+#: that triggered neither guard condition (e.g. rclpy.shutdown without destroy_node)
+POLL_NS = 200_000_000
+
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time right after the encapsulation header
+
+
+class DedicatedSubscription:
+    """``on_message(raw_bytes)`` for every message of ``topic``, called on a thread of its own.
+
+    Start with :meth:`start`; :meth:`destroy` stops the thread (guard condition + join with a
+    timeout) and destroys the subscription. The thread also ends by itself when the context
+    shuts down. An exception from ``on_message`` goes to ``on_error(exc)`` while running and is
+    swallowed silently once stopping (no traceback on shutdown).
+    """
+
+    def __init__(self, node, msg_type, topic: str, qos, on_message: Callable[[bytes], None],
+                 on_error: Callable[[BaseException], None], name: str = "dedicated_sub"):
+        self._context = node.context
+        self._msg_type = msg_type
+        self._on_message = on_message
+        self._on_error = on_error
+        with node.handle:
+            self.handle = _rclpy.Subscription(node.handle, msg_type, topic,
+                                              qos.get_c_qos_profile())
+        with self._context.handle:
+            self._stop_gc = _rclpy.GuardCondition(self._context.handle)
+        self._sigint_gc = SignalHandlerGuardCondition(self._context)
+        self._stopping = False
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._context.on_shutdown(self._wake)  # weak method: no cycle keeps us alive
+
+    @property
+    def topic_name(self) -> str:
+        with self.handle:
+            return self.handle.get_topic_name()
+
+    def get_publisher_count(self) -> int:
+        with self.handle:
+            return self.handle.get_publisher_count()
+
+    @property
+    def alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _wake(self) -> None:
+        self._stopping = True
+        try:
+            self._stop_gc.trigger_guard_condition()
+        except Exception:  # noqa: BLE001 - already destroyed
+            pass
+
+    def destroy(self, timeout: float = 2.0) -> bool:
+        """Stop the thread and destroy the subscription; False when the thread did not end
+        within ``timeout`` (the handles are then freed when it lets go of them)."""
+        self._wake()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+        stopped = not self._thread.is_alive()
+        for destroy in (self.handle.destroy_when_not_in_use, self._sigint_gc.destroy,
+                        self._stop_gc.destroy_when_not_in_use):
+            try:
+                destroy()
+            except Exception:  # noqa: BLE001 - context already gone / already destroyed
+                pass
+        return stopped
+
+    def _run(self) -> None:
+        sub, stop_gc, sigint_gc = self.handle, self._stop_gc, self._sigint_gc.handle
+        msg_type, on_message, context = self._msg_type, self._on_message, self._context
+        wait_set = None
+        try:
+            with sub, stop_gc, sigint_gc:
+                wait_set = _rclpy.WaitSet(1, 2, 0, 0, 0, 0, context.handle)
+                while not self._stopping:
+                    wait_set.clear_entities()
+                    wait_set.add_subscription(sub)
+                    wait_set.add_guard_condition(stop_gc)
+                    wait_set.add_guard_condition(sigint_gc)
+                    wait_set.wait(POLL_NS)
+                    if self._stopping or not context.ok():
+                        break
+                    while not self._stopping:  # drain: every message queued by now
+                        taken = sub.take_message(msg_type, True)
+                        if taken is None:
+                            break
+                        try:
+                            on_message(taken[0])
+                        except Exception as exc:  # noqa: BLE001 - keep serving
+                            if self._stopping or not context.ok():
+                                return
+                            self._on_error(exc)
+        except Exception as exc:  # noqa: BLE001 - handles invalidated by a shutdown
+            if not (self._stopping or not _ok(context)):
+                self._on_error(exc)
+        finally:
+            if wait_set is not None:
+                try:
+                    wait_set.destroy_when_not_in_use()
+                except Exception:  # noqa: BLE001
+                    pass
+
+
+def _ok(context) -> bool:
+    try:
+        return context.ok()
+    except Exception:  # noqa: BLE001
+        return False
+
+
+def _find_once(buf: bytes, pattern: bytes) -> int:
+    at = buf.find(pattern)
+    if at < 0 or buf.find(pattern, at + 1) >= 0:
+        raise RuntimeError("could not locate a field in the serialised template")
+    return at
+
+
+class CdrJointStateOut:
+    """A serialised sensor_msgs/JointState with fixed names (frame_id and effort empty):
+    ``position`` / ``velocity`` are writable float64 views on the CDR buffer, :meth:`set_stamp`
+    writes header.stamp, :meth:`data` gives the bytes to publish."""
+
+    def __init__(self, names: Sequence[str]):
+        from sensor_msgs.msg import JointState
+
+        names = list(names)
+        n = len(names)
+        p_mark = 1.0 + np.arange(n) * 2.0 ** -20 + 0.123456789  # distinct bit patterns
+        v_mark = -(2.0 + np.arange(n) * 2.0 ** -20 + 0.987654321)
+        msg = JointState()
+        msg.name = names
+        msg.position = p_mark.tolist()
+        msg.velocity = v_mark.tolist()
+        raw = serialize_message(msg)
+        if raw[1] != 1:
+            raise RuntimeError("expected little-endian CDR")
+        self._buf = bytearray(raw)
+        p0 = _find_once(raw, p_mark.astype("<f8").tobytes()) if n else 0
+        v0 = _find_once(raw, v_mark.astype("<f8").tobytes()) if n else 0
+        self.position = np.frombuffer(self._buf, dtype="<f8", count=n, offset=p0)
+        self.velocity = np.frombuffer(self._buf, dtype="<f8", count=n, offset=v0)
+        self.position[:] = 0.0
+        self.velocity[:] = 0.0
+        self.names = tuple(names)
+
+    def set_stamp(self, sec: int, nanosec: int) -> None:
+        _STAMP.pack_into(self._buf, 4, sec, nanosec)
+
+    def data(self) -> bytes:
+        return bytes(self._buf)
+
+
+class CdrFloat64Out:
+    """A serialised std_msgs/Float64: ``set(value)`` then publish :meth:`data`."""
+
+    def __init__(self) -> None:
+        from std_msgs.msg import Float64
+
+        mark = 1.234567891234e-7
+        raw = serialize_message(Float64(data=mark))
+        self._buf = bytearray(raw)
+        self._at = _find_once(raw, struct.pack("<d", mark))
+        self._pack = struct.Struct("<d").pack_into
+        self.set(0.0)
+
+    def set(self, value: float) -> None:
+        self._pack(self._buf, self._at, value)
+
+    def data(self) -> bytes:
+        return bytes(self._buf)
+
+
+__all__ = ["CdrFloat64Out", "CdrJointStateOut", "DedicatedSubscription", "POLL_NS"]
