@@ -58,7 +58,7 @@ def test_play_into_live_monitor_matches_replay(ros_context, tmp_path):
         assert info and info[0].qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
         player.start()
         wait(ex, player.done.is_set, 60, "playback")
-        wait(ex, lambda: len(got) >= 0.95 * len(data), 10, "monitor output")
+        wait(ex, lambda: len(got) >= len(data), 10, "monitor output")
         ex.spin_once(timeout_sec=0.2)
     finally:
         player.stop()
@@ -75,4 +75,6 @@ def test_play_into_live_monitor_matches_replay(ros_context, tmp_path):
             ours = data[k, col[f"margin/{name}"]]
             assert (math.isinf(ours) and math.isinf(margin)) or \
                 ours == pytest.approx(margin, rel=1e-9, abs=1e-12)
-    assert matched >= 0.95 * len(data)  # the monitor's joint_states QoS is best effort
+    # the subscription is best effort, but the monitor's dedicated joint_states thread keeps
+    # up with the player in-process: every message is a tick
+    assert matched == len(data)
