@@ -124,6 +124,159 @@ def _decode(data: bytes, cache: _NameCache) -> tuple[int, int, bytes]:
     return lid, sec * 1_000_000_000 + nsec, data[q:q + 8 * count]
 
 
+@nb.njit(cache=True, nogil=True)
+def _decode_kernel(buf, offset, length, keys, key_start, key_len, key_lid, lids, stamps, counts,
+                   flat):
+    """:func:`_decode` of many messages (byte ranges of ``buf``) whose name list is one of the
+    known ones (``keys``: the names-region bytes of each, back to back). Writes name list id,
+    stamp, position count and the positions (back to back in ``flat``); a message that does not
+    match a known name list or is odd in any way gets lid -2 (decoded in Python instead).
+    Returns the number of positions written."""
+    flat_u = flat.view(np.uint64)
+    w = 0
+    last = 0
+    nk = key_len.shape[0]
+    for i in range(offset.shape[0]):
+        o = offset[i]
+        n = length[i]
+        lids[i] = -2
+        if n < 24 or buf[o + 1] != 1:
+            continue
+        sec = np.int64(0)
+        nsec = np.int64(0)
+        flen = np.int64(0)
+        for b in range(4):
+            sec |= np.int64(buf[o + 4 + b]) << (8 * b)
+            nsec |= np.int64(buf[o + 8 + b]) << (8 * b)
+            flen |= np.int64(buf[o + 12 + b]) << (8 * b)
+        if sec >= 2147483648:
+            sec -= 4294967296
+        p = (16 + flen + 3) & ~3
+        found = -1
+        for t in range(nk):
+            kk = (last + t) % nk
+            kl = key_len[kk]
+            if p + kl > n:
+                continue
+            ks = key_start[kk]
+            same = True
+            for b in range(kl):
+                if buf[o + p + b] != keys[ks + b]:
+                    same = False
+                    break
+            if same:
+                found = kk
+                break
+        if found < 0:
+            continue
+        last = found
+        q = p + key_len[found]
+        if q + 4 > n:
+            continue
+        count = np.int64(0)
+        for b in range(4):
+            count |= np.int64(buf[o + q + b]) << (8 * b)
+        q += 4
+        if count:
+            q = 4 + ((q - 4 + 7) & ~7)
+        if q + 8 * count > n:
+            continue
+        for k in range(count):
+            v = np.uint64(0)
+            base = o + q + 8 * k
+            for b in range(8):
+                v |= np.uint64(buf[base + b]) << np.uint64(8 * b)
+            flat_u[w + k] = v
+        w += count
+        lids[i] = key_lid[found]
+        stamps[i] = sec * 1_000_000_000 + nsec
+        counts[i] = count
+    return w
+
+
+class _Part:
+    """Decoded joint_states in arrival order: log/stamp ns, name list id, position count and
+    the positions back to back."""
+
+    __slots__ = ("log", "stamp", "lid", "count", "flat")
+
+    def __init__(self, log, stamp, lid, count, flat):
+        self.log, self.stamp, self.lid, self.count, self.flat = log, stamp, lid, count, flat
+
+    def __len__(self) -> int:
+        return self.lid.shape[0]
+
+    def split(self, k: int) -> tuple["_Part", "_Part"]:
+        f = int(self.count[:k].sum())
+        return (_Part(self.log[:k], self.stamp[:k], self.lid[:k], self.count[:k], self.flat[:f]),
+                _Part(self.log[k:], self.stamp[k:], self.lid[k:], self.count[k:], self.flat[f:]))
+
+    @staticmethod
+    def of(logs, stamps, lids, raws) -> "_Part":
+        return _Part(np.array(logs, dtype=np.int64), np.array(stamps, dtype=np.int64),
+                     np.array(lids, dtype=np.int64),
+                     np.array([len(r) >> 3 for r in raws], dtype=np.int64),
+                     np.frombuffer(b"".join(raws), dtype="<f8") if raws else np.zeros(0))
+
+    @staticmethod
+    def join(parts: list) -> "_Part":
+        if len(parts) == 1:
+            return parts[0]
+        return _Part(*(np.concatenate([getattr(p, a) for p in parts]) for a in _Part.__slots__))
+
+
+class _BatchDecoder:
+    """:func:`_decode` over a :class:`~singularity_monitor.bag.MessageBatch` range in one
+    compiled call while the name lists repeat; anything else goes through :func:`_decode`."""
+
+    def __init__(self, cache: _NameCache):
+        self.cache = cache
+        self.nkeys = -1
+
+    def _keys(self) -> None:
+        ids = self.cache.ids
+        if len(ids) == self.nkeys:
+            return
+        keys = list(ids)
+        self.keys = np.frombuffer(b"".join(keys), dtype=np.uint8) if keys else \
+            np.zeros(0, dtype=np.uint8)
+        self.key_len = np.array([len(k) for k in keys], dtype=np.int64)
+        self.key_start = np.zeros(len(keys), dtype=np.int64)
+        np.cumsum(self.key_len[:-1], out=self.key_start[1:])
+        self.key_lid = np.array([ids[k] for k in keys], dtype=np.int64)
+        self.nkeys = len(keys)
+
+    def decode(self, batch, a: int, b: int) -> _Part:
+        self._keys()
+        n = b - a
+        off, ln = batch.offset[a:b], batch.length[a:b]
+        lids = np.empty(n, dtype=np.int64)
+        stamps = np.zeros(n, dtype=np.int64)
+        counts = np.zeros(n, dtype=np.int64)
+        flat = np.empty(int(ln.sum()) // 8 + 1)
+        w = _decode_kernel(batch.buf, off, ln, self.keys, self.key_start, self.key_len,
+                           self.key_lid, lids, stamps, counts, flat)
+        odd = np.flatnonzero(lids == -2)
+        log = batch.log_time[a:b]
+        if not odd.shape[0]:
+            return _Part(log, stamps, lids, counts, flat[:w])
+        starts = np.zeros(n, dtype=np.int64)
+        np.cumsum(counts[:-1], out=starts[1:])
+        raws = [None] * n
+        for i in odd.tolist():
+            try:
+                lids[i], stamps[i], raw = _decode(batch.data(a + i), self.cache)
+            except (ValueError, struct.error, UnicodeDecodeError):
+                lids[i], stamps[i], raw = -1, 0, b""
+            raws[i] = np.frombuffer(raw, dtype="<f8")
+            counts[i] = raws[i].shape[0]
+        for i in range(n):
+            if raws[i] is None:
+                raws[i] = flat[starts[i]:starts[i] + counts[i]]
+        self._keys()
+        return _Part(log, stamps, lids, counts, np.concatenate(raws) if n else np.zeros(0))
+
+
 # --------------------------------------------------------------------------------------------
 # Merging by name (compiled: the per-message work of a block runs in one call)
 # --------------------------------------------------------------------------------------------
@@ -207,13 +360,18 @@ class _Merger:
 
     def merge(self, lids: np.ndarray, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
         """(configurations of the ticks (T, n), status per message)."""
-        self._sync_maps()
         counts = np.array([len(r) >> 3 for r in raws], dtype=np.int64)
-        starts = np.zeros(len(raws), dtype=np.int64)
-        np.cumsum(counts[:-1], out=starts[1:])
         flat = np.frombuffer(b"".join(raws), dtype="<f8") if raws else np.zeros(0)
-        out = np.empty((len(raws), self.n))
-        status = np.empty(len(raws), dtype=np.int64)
+        return self.merge_arrays(lids, counts, flat)
+
+    def merge_arrays(self, lids: np.ndarray, counts: np.ndarray, flat: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`merge` with the positions back to back in ``flat`` (``counts`` per message)."""
+        self._sync_maps()
+        starts = np.zeros(len(lids), dtype=np.int64)
+        np.cumsum(counts[:-1], out=starts[1:])
+        out = np.empty((len(lids), self.n))
+        status = np.empty(len(lids), dtype=np.int64)
         rows = _merge_kernel(lids, starts, counts, flat, self.maps, self.map_len, self.state,
                              self.known, self.n_known, out, status)
         return out[:rows], status
@@ -326,65 +484,55 @@ class _Source:
     def blocks(self) -> Iterator[Block]:
         reader = self.open()
         self.cache = _NameCache()
+        decoder = _BatchDecoder(self.cache)
         if self.urdf_given:
             self._set_model(None)
         pending: list[tuple[int, bytes]] = []
-        logs: list[int] = []
-        stamps: list[int] = []
-        lids: list[int] = []
-        raws: list[bytes] = []
+        self._parts: list[_Part] = []
+        self._held = 0  # messages in self._parts
         bar = _Progress(self.expected) if self.progress else None
         rd_seen = False
         wanted = [self.topic] + sorted(getattr(self, "rd_topics", ()))
-        decode, cache = _decode, self.cache
         try:
-            stream = reader.messages(topics=wanted)
-            for topic, _ty, log_ns, data in stream:
-                if topic != self.topic:
-                    if rd_seen:
-                        continue
-                    rd_seen = True
-                    if self.model is None:
-                        self._set_model(_string_data(data, self.bag))
-                        self.urdf_source = f"{topic} (recorded)"
-                        for item in pending:
-                            self._push(item[0], item[1], logs, stamps, lids, raws)
-                        pending.clear()
-                    continue
-                self.messages += 1
-                if self.model is None:
-                    pending.append((log_ns, data))
-                    if len(pending) > MAX_PENDING:
-                        urdf = _first_robot_description(self.bag, self.rd_topics)
-                        if urdf is None:
-                            raise ReplayError(f"{self.bag}: no robot_description message in "
-                                              "the bag: pass --urdf")
-                        self._set_model(urdf)
-                        self.urdf_source = "robot_description (recorded)"
+            for batch in reader.batches(topics=wanted):
+                js = [k for k, e in enumerate(batch.entries) if e[0] == self.topic]
+                others = np.flatnonzero(~np.isin(batch.topic, js)).tolist()
+                start = 0
+                for end in others + [len(batch)]:
+                    a = start
+                    while a < end:  # joint_states batch[a:end]
+                        if self.model is None:
+                            take = min(end - a, MAX_PENDING + 1 - len(pending))
+                            pending += [(int(batch.log_time[k]), batch.data(k))
+                                        for k in range(a, a + take)]
+                            self.messages += take
+                            a += take
+                            if len(pending) > MAX_PENDING:
+                                urdf = _first_robot_description(self.bag, self.rd_topics)
+                                if urdf is None:
+                                    raise ReplayError(f"{self.bag}: no robot_description "
+                                                      "message in the bag: pass --urdf")
+                                self._set_model(urdf)
+                                self.urdf_source = "robot_description (recorded)"
+                                rd_seen = True
+                                self._push(pending)
+                            continue
+                        yield from self._feed(decoder.decode(batch, a, end), bar)
+                        a = end
+                    if end < len(batch) and not rd_seen:  # a robot_description message
                         rd_seen = True
-                        for item in pending:
-                            self._push(item[0], item[1], logs, stamps, lids, raws)
-                        pending.clear()
-                    continue
-                try:
-                    lid, stamp, raw = decode(data, cache)
-                except (ValueError, struct.error, UnicodeDecodeError):
-                    lid, stamp, raw = -1, 0, b""
-                logs.append(log_ns)
-                stamps.append(stamp)
-                lids.append(lid)
-                raws.append(raw)
-                if len(lids) >= self.block:
-                    yield self._flush(logs, stamps, lids, raws)
-                    if bar:
-                        bar.update(self.messages)
+                        if self.model is None:
+                            self._set_model(_string_data(batch.data(end), self.bag))
+                            self.urdf_source = f"{batch.entries[batch.topic[end]][0]} (recorded)"
+                            self._push(pending)
+                    start = end + 1
             if self.model is None:
                 if pending:
                     raise ReplayError(f"{self.bag}: no robot_description message in the bag: "
                                       "pass --urdf")
                 raise ReplayError(f"{self.bag}: no {self.topic} messages in the bag")
-            if lids:
-                yield self._flush(logs, stamps, lids, raws)
+            if self._held:
+                yield self._flush()
         except BagError as exc:
             raise ReplayError(str(exc)) from None
         finally:
@@ -394,27 +542,44 @@ class _Source:
         if self.messages == 0:
             raise ReplayError(f"{self.bag}: no {self.topic} messages in the bag")
 
-    def _push(self, log_ns, data, logs, stamps, lids, raws) -> None:
-        try:
-            lid, stamp, raw = _decode(data, self.cache)
-        except (ValueError, struct.error, UnicodeDecodeError):
-            lid, stamp, raw = -1, 0, b""
-        logs.append(log_ns)
-        stamps.append(stamp)
-        lids.append(lid)
-        raws.append(raw)
+    def _push(self, pending: list) -> None:
+        """Held-back messages (already counted) join the next block."""
+        logs, stamps, lids, raws = [], [], [], []
+        for log_ns, data in pending:
+            try:
+                lid, stamp, raw = _decode(data, self.cache)
+            except (ValueError, struct.error, UnicodeDecodeError):
+                lid, stamp, raw = -1, 0, b""
+            logs.append(log_ns)
+            stamps.append(stamp)
+            lids.append(lid)
+            raws.append(raw)
+        pending.clear()
+        if lids:
+            self._parts.append(_Part.of(logs, stamps, lids, raws))
+            self._held += len(lids)
 
-    def _flush(self, logs, stamps, lids, raws) -> Block:
-        q, status = self.merger.merge(np.array(lids, dtype=np.int64), raws)
+    def _feed(self, part: _Part, bar) -> Iterator[Block]:
+        """Counts the messages of ``part`` and yields a block each time ``self.block`` are held
+        (a block is never empty: after held-back messages it takes one more message)."""
+        while len(part):
+            take = min(max(self.block - self._held, 1), len(part))
+            head, part = part.split(take) if take < len(part) else (part, part.split(take)[1])
+            self._parts.append(head)
+            self._held += take
+            self.messages += take
+            if self._held >= self.block:
+                yield self._flush()
+                if bar:
+                    bar.update(self.messages)
+
+    def _flush(self) -> Block:
+        part = _Part.join(self._parts)
+        self._parts, self._held = [], 0
+        q, status = self.merger.merge_arrays(part.lid, part.count, part.flat)
         self.skipped.add(status)
         tick = status == TICK
-        block = Block(np.array(logs, dtype=np.int64)[tick], np.array(stamps, dtype=np.int64)[tick],
-                      q)
-        logs.clear()
-        stamps.clear()
-        lids.clear()
-        raws.clear()
-        return block
+        return Block(part.log[tick], part.stamp[tick], q)
 
     def check_ticks(self, ticks: int) -> None:
         if ticks:
