@@ -776,6 +776,7 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
     tmp = out_dir / "margins.csv.part"
     ticks = 0
     t0 = None
+    clock = "log_ns"
     minima = series = None
     singular_ticks = repeated_ticks = 0
     try:
@@ -796,9 +797,10 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
             if blk.q.shape[0] == 0:
                 continue
             if t0 is None:
-                t0 = int(blk.log_ns[0])
+                clock = time_base(blk.stamp_ns)
+                t0 = int(getattr(blk, clock)[0])
             res = model.evaluate_batch(blk.q)
-            t = (blk.log_ns - t0) * 1e-9
+            t = (getattr(blk, clock) - t0) * 1e-9
             floats = np.column_stack([t, res.lambda_min, res.repeated.astype(float),
                                       res.joint_dlambda, res.joint_margin,
                                       res.virtual_dlambda, res.virtual_margin])
@@ -828,7 +830,7 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
             tmp.unlink(missing_ok=True)
             raise
     tmp.replace(csv_path)
-    summary = _summary(src, ticks, minima, t0, singular_ticks, repeated_ticks)
+    summary = _summary(src, ticks, minima, t0, clock, singular_ticks, repeated_ticks)
     files = ["margins.csv", "summary.json"]
     if plots:
         from singularity_monitor import plots as P
@@ -884,14 +886,14 @@ def read_report(report) -> dict:
             "chunks_read": int(report.chunks), "error": report.error}
 
 
-def _summary(src: _Source, ticks: int, minima: _Minima, t0, singular_ticks,
+def _summary(src: _Source, ticks: int, minima: _Minima, t0, clock: str, singular_ticks,
              repeated_ticks) -> dict:
     model = src.model
     st = model.settings
     nj = len(model.joint_names)
 
     def at(k: int) -> dict:
-        return {"t": (int(minima.log_ns[k]) - t0) * 1e-9 if minima.tick[k] >= 0 else None,
+        return {"t": (int(getattr(minima, clock)[k]) - t0) * 1e-9 if minima.tick[k] >= 0 else None,
                 "stamp_ns": int(minima.stamp_ns[k]) if minima.tick[k] >= 0 else None,
                 "tick": int(minima.tick[k]) if minima.tick[k] >= 0 else None}
 
@@ -938,7 +940,8 @@ def _summary(src: _Source, ticks: int, minima: _Minima, t0, singular_ticks,
                     "before_complete": src.skipped.incomplete,
                     "no_chain_joint": src.skipped.no_chain_joint},
         "ignored_joints": sorted(src.merger.extra) if src.merger else [],
-        "duration_s": _duration(minima, t0),
+        "duration_s": _duration(minima, t0, clock),
+        "time_base": "header.stamp" if clock == "stamp_ns" else "log_time",
         "lambda_min": {"min": _num(minima.value[0]), **at(0), "singular_ticks": singular_ticks,
                        "repeated_ticks": repeated_ticks},
         "joints": joints,
@@ -947,13 +950,21 @@ def _summary(src: _Source, ticks: int, minima: _Minima, t0, singular_ticks,
         "bottleneck_virtual_joint": bottleneck(virtual),
         "read": rep,
         "units": "margins in rad (revolute joints, r* axes) or m (prismatic joints, t* axes); "
-                 "null = unbounded; t in s from the first tick's log time",
+                 "null = unbounded; t in s from the first tick (time_base: the joint_states "
+                 "header stamp, or the log time when the messages are not stamped)",
         "notes": list(model.notes) + src.notes,
     }
 
 
-def _duration(minima, t0) -> float:
-    return 0.0 if minima is None else float(max(0, int(minima.log_ns.max()) - t0) * 1e-9)
+def _duration(minima, t0, clock: str) -> float:
+    return 0.0 if minima is None else float(max(0, int(getattr(minima, clock).max()) - t0) * 1e-9)
+
+
+def time_base(stamp_ns: np.ndarray) -> str:
+    """The clock of a bag's ticks: ``"stamp_ns"`` (joint_states header.stamp: the robot's own
+    time, and the simulated time of the demo, which runs faster than real time) when the first
+    tick is stamped, else ``"log_ns"`` (receive time) for publishers that leave stamps at 0."""
+    return "stamp_ns" if len(stamp_ns) and int(stamp_ns[0]) > 0 else "log_ns"
 
 
 # --------------------------------------------------------------------------------------------
@@ -970,7 +981,9 @@ class Trajectory:
 
     @property
     def t(self) -> np.ndarray:
-        return (self.log_ns - self.log_ns[0]) * 1e-9
+        """Seconds from the first tick on the bag's clock (see :func:`time_base`)."""
+        ns = getattr(self, time_base(self.stamp_ns))
+        return (ns - ns[0]) * 1e-9
 
 
 def read_trajectory(bag, model_factory: ModelFactory, urdf_given: bool = False,

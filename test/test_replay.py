@@ -29,19 +29,20 @@ def _q(k: int) -> list[float]:
             -1.5 + 0.6 * math.sin(0.5 * s), 0.2, -0.9 + 0.5 * math.cos(0.4 * s), 0.1]
 
 
-def _js(names, positions, k):
+def _js(names, positions, k, stamped=True):
     from sensor_msgs.msg import JointState
 
     m = JointState(name=list(names), position=[float(v) for v in positions],
                    velocity=[0.0] * len(names), effort=[0.0] * len(names))
-    m.header.stamp.sec = 1_700_000_000 + k // 100
-    m.header.stamp.nanosec = (k % 100) * 10_000_000
+    if stamped:  # 20 ms of robot time per message, logged every 10 ms (faster than real time)
+        m.header.stamp.sec = 1_700_000_000 + k // 50
+        m.header.stamp.nanosec = (k % 50) * 20_000_000
     m.header.frame_id = "f" * (k % 5)
     return m
 
 
 def write_bag(path: Path, n: int = 160, urdf: str | None = "default", specials: bool = True,
-              names=PR2_JOINTS, chunk_size: int = 768 * 1024) -> Path:
+              names=PR2_JOINTS, chunk_size: int = 768 * 1024, stamped: bool = True) -> Path:
     """A PR2 joint_states bag. specials: a partial message, a message of another publisher, a
     NaN message, shuffled name order and an extra joint."""
     from rclpy.serialization import serialize_message
@@ -72,7 +73,8 @@ def write_bag(path: Path, n: int = 160, urdf: str | None = "default", specials: 
             pos[3] = float("nan")
         if specials and k == 90:          # partial update of two joints
             msg_names, pos = msg_names[:2], [p + 0.01 for p in pos[:2]]
-        w.write("/joint_states", serialize_message(_js(msg_names, pos, k)), T0 + k * 10_000_000)
+        w.write("/joint_states", serialize_message(_js(msg_names, pos, k, stamped)),
+                T0 + k * 10_000_000)
     w.close()
     return path
 
@@ -220,7 +222,9 @@ def test_summary_fields(replayed, pin_arm):
     k = int(np.argmin(lams))
     assert s["lambda_min"]["min"] == pytest.approx(lams[k], rel=1e-7)
     assert s["lambda_min"]["tick"] == k and s["lambda_min"]["stamp_ns"] == ticks[k][0]
-    assert s["lambda_min"]["t"] == pytest.approx((ticks[k][1] - ticks[0][1]) * 1e-9)
+    # t is on the robot's clock (header stamps), not the recorder's
+    assert s["time_base"] == "header.stamp"
+    assert s["lambda_min"]["t"] == pytest.approx((ticks[k][0] - ticks[0][0]) * 1e-9)
     # bottleneck joint from FD margins over every tick
     fd = np.array([fd_margins(lambda q: pin_lambda_min(pin_arm, q, "spatial", list(range(6))),
                               t[2], range(6))[2] for t in ticks])
@@ -442,3 +446,16 @@ def test_robot_description_recorded_after_joint_states(tmp_path):
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["ticks"] == 30 and s["messages"] == 30
     assert read_stamps(tmp_path / "o" / "margins.csv")[0, 1] == T0
+
+
+def test_unstamped_joint_states_use_log_time(tmp_path):
+    from singularity_monitor.cli import main
+
+    bag = write_bag(tmp_path / "bag", n=40, specials=False, stamped=False)
+    assert main(["replay", str(bag), "--out", str(tmp_path / "out"), "--no-plots"]) == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    ticks, _ = rosbags_ticks(bag)
+    assert s["time_base"] == "log_time" and all(t[0] == 0 for t in ticks)
+    k = s["lambda_min"]["tick"]
+    assert s["lambda_min"]["t"] == pytest.approx((ticks[k][1] - ticks[0][1]) * 1e-9)
+    assert s["duration_s"] == pytest.approx((ticks[-1][1] - ticks[0][1]) * 1e-9)
