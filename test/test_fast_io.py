@@ -1,0 +1,66 @@
+"""fast_io: pre-serialised outputs round-trip through rclpy; the dedicated joint_states thread
+of MonitorNode is not in the executor and stops on destroy_node and on context shutdown."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from singularity_monitor import resources
+from singularity_monitor.nodes.fast_io import CdrFloat64Out, CdrJointStateOut
+from singularity_monitor.nodes.monitor import JOINT_STATES_TOPIC, MonitorNode
+
+
+def test_cdr_joint_state_out_round_trip():
+    names = [f"l_{i}_joint/tx" for i in range(48)]
+    out = CdrJointStateOut(names)
+    out.position[:] = np.linspace(-1, 1, 48)
+    out.velocity[:] = np.inf
+    out.set_stamp(-3, 999_999_999)
+    msg = deserialize_message(out.data(), JointState)
+    assert list(msg.name) == names and msg.header.frame_id == "" and len(msg.effort) == 0
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (-3, 999_999_999)
+    assert list(msg.position) == list(np.linspace(-1, 1, 48))
+    assert all(v == np.inf for v in msg.velocity)
+    empty = deserialize_message(CdrJointStateOut([]).data(), JointState)
+    assert list(empty.name) == [] and list(empty.position) == []
+
+
+def test_cdr_float64_out_round_trip():
+    out = CdrFloat64Out()
+    out.set(0.1 + 0.2)
+    assert deserialize_message(out.data(), Float64).data == 0.1 + 0.2
+
+
+def _monitor(ctx):
+    return MonitorNode("fast_io_mon", context=ctx, parameter_overrides=[
+        Parameter("robot_description", value=resources.pr2_urdf().read_text()),
+        Parameter("base_link", value="torso_lift_link"),
+        Parameter("tip_link", value="l_gripper_tool_frame")])
+
+
+def test_thread_not_in_executor_and_stops_on_destroy(ros_context):
+    mon = _monitor(ros_context)
+    js = mon._js
+    assert js.alive
+    assert all(s.topic_name != f"/{JOINT_STATES_TOPIC}" for s in mon.subscriptions)
+    t0 = time.monotonic()
+    mon.destroy_node()
+    assert not js.alive and time.monotonic() - t0 < 1.0
+
+
+def test_thread_stops_on_context_shutdown(ros_context):
+    import rclpy
+
+    mon = _monitor(ros_context)
+    js = mon._js
+    rclpy.shutdown(context=ros_context)
+    deadline = time.monotonic() + 1.0
+    while js.alive and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not js.alive
+    mon.destroy_node()
