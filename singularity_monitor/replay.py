@@ -4,13 +4,14 @@ ROS-free (no rclpy). The pipeline, all streaming (memory does not grow with the 
 
 1. :class:`~singularity_monitor.bag.BagReader` yields the raw CDR of ``joint_states`` (and the
    first ``robot_description``, which gives the URDF unless the caller brings one).
-2. :func:`decode_joint_state` reads stamp, names and positions straight from the CDR bytes
-   (struct + numpy; the name list is cached while it repeats).
-3. :func:`merge_joint_states` merges messages by name like the live monitor: a message updates
-   the chain joints it names (extra joints are ignored); it is a *tick* when it names at least
-   one chain joint and leaves every chain joint known. A message whose chain-joint positions
-   are not all finite is skipped (not merged) and counted; so are messages whose position list
-   does not match their name list.
+2. :class:`~singularity_monitor.joint_states.BatchDecoder` reads stamp, names and positions
+   straight from the CDR bytes of a batch in one compiled call (the name lists are cached).
+3. :class:`~singularity_monitor.joint_states.JointStateMerger` merges them by name, block by
+   block -- the same implementation the live monitor uses one message at a time (rules in
+   :mod:`singularity_monitor.joint_states`): a message updates the chain joints it names
+   (extra joints are ignored); it is a *tick* when it names at least one chain joint and
+   leaves every chain joint known. Malformed messages, messages with a non-finite chain-joint
+   position and messages with no chain joint are skipped (not merged) and counted.
 4. :meth:`MarginModel.evaluate_batch` computes lambda_min, lambda'_j and gamma_theta_j (eq. 9,
    11), lambda~'_alpha and gamma_alpha (eq. 14-16) for a block of ticks; the block is written to
    ``margins.csv`` (:mod:`singularity_monitor.fastcsv`) and folded into running minima.
@@ -29,10 +30,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator, Optional
 
-import numba as nb
 import numpy as np
 
 from singularity_monitor.bag import BagError, BagReader
+from singularity_monitor.joint_states import (  # noqa: F401 - re-exported
+    DECODE_ERRORS, INCOMPLETE, MALFORMED, NO_CHAIN_JOINT, NONFINITE, TICK, BatchDecoder, Decoded,
+    JointStateMerger, NameCache, Skipped, decode, decode_joint_state, merge_joint_states)
 from singularity_monitor.margins import MarginModel
 
 __all__ = [
@@ -46,6 +49,7 @@ BLOCK = 32768  # ticks per evaluate_batch / CSV block
 MAX_PENDING = 200_000  # joint_states held back while waiting for a later robot_description
 
 ModelFactory = Callable[[Optional[str]], MarginModel]
+_U32 = struct.Struct("<I")
 
 
 class ReplayError(Exception):
@@ -53,366 +57,8 @@ class ReplayError(Exception):
 
 
 # --------------------------------------------------------------------------------------------
-# JointState CDR decoding
-# --------------------------------------------------------------------------------------------
-
-_HEAD = struct.Struct("<iII")  # stamp.sec, stamp.nanosec, frame_id length (after the 4-byte
-_U32 = struct.Struct("<I")     # encapsulation header; CDR alignment is relative to byte 4)
-
-
-class _NameCache:
-    """names-region bytes -> (list id, names); the last hit is tried first."""
-
-    def __init__(self) -> None:
-        self.ids: dict[bytes, int] = {}
-        self.names: list[tuple[str, ...]] = []
-        self.last: bytes = b"\x00"
-        self.last_id = -1
-
-
-def _parse_names(data: bytes, p: int) -> tuple[tuple[str, ...], int]:
-    count = _U32.unpack_from(data, p)[0]
-    if count > (len(data) - p) // 5:
-        raise ValueError("name count exceeds the message size")
-    q = p + 4
-    out = []
-    for _ in range(count):
-        q = (q + 3) & ~3
-        length = _U32.unpack_from(data, q)[0]
-        if length == 0 or q + 4 + length > len(data):
-            raise ValueError("name string runs past the message end")
-        out.append(data[q + 4:q + 3 + length].decode("utf-8"))
-        q += 4 + length
-    return tuple(out), (q + 3) & ~3
-
-
-def decode_joint_state(data: bytes, cache: Optional[_NameCache] = None
-                       ) -> tuple[int, tuple[str, ...], np.ndarray]:
-    """(header stamp in ns, names, positions) of a CDR-encoded sensor_msgs/JointState.
-
-    Raises ValueError for bytes that are not a little-endian JointState."""
-    cache = cache if cache is not None else _NameCache()
-    lid, stamp, raw = _decode(data, cache)
-    return stamp, cache.names[lid], np.frombuffer(raw, dtype="<f8")
-
-
-def _decode(data: bytes, cache: _NameCache) -> tuple[int, int, bytes]:
-    """(name list id, stamp ns, positions bytes)."""
-    if len(data) < 24 or data[1] != 1:
-        raise ValueError("not a little-endian CDR JointState" if len(data) >= 24
-                         else "message too short for a JointState")
-    sec, nsec, flen = _HEAD.unpack_from(data, 4)
-    p = (16 + flen + 3) & ~3
-    key = cache.last
-    if data.startswith(key, p):
-        lid, q = cache.last_id, p + len(key)
-    else:
-        names, q = _parse_names(data, p)
-        key = data[p:q]
-        lid = cache.ids.get(key)
-        if lid is None:
-            lid = len(cache.names)
-            cache.ids[key] = lid
-            cache.names.append(names)
-        cache.last, cache.last_id = key, lid
-    count = _U32.unpack_from(data, q)[0]
-    q += 4
-    if count:
-        q = 4 + ((q - 4 + 7) & ~7)
-    if q + 8 * count > len(data):
-        raise ValueError("position array runs past the message end")
-    return lid, sec * 1_000_000_000 + nsec, data[q:q + 8 * count]
-
-
-@nb.njit(cache=True, nogil=True)
-def _decode_kernel(buf, offset, length, keys, key_start, key_len, key_lid, lids, stamps, counts,
-                   flat):
-    """:func:`_decode` of many messages (byte ranges of ``buf``) whose name list is one of the
-    known ones (``keys``: the names-region bytes of each, back to back). Writes name list id,
-    stamp, position count and the positions (back to back in ``flat``); a message that does not
-    match a known name list or is odd in any way gets lid -2 (decoded in Python instead).
-    Returns the number of positions written."""
-    flat_u = flat.view(np.uint64)
-    w = 0
-    last = 0
-    nk = key_len.shape[0]
-    for i in range(offset.shape[0]):
-        o = offset[i]
-        n = length[i]
-        lids[i] = -2
-        if n < 24 or buf[o + 1] != 1:
-            continue
-        sec = np.int64(0)
-        nsec = np.int64(0)
-        flen = np.int64(0)
-        for b in range(4):
-            sec |= np.int64(buf[o + 4 + b]) << (8 * b)
-            nsec |= np.int64(buf[o + 8 + b]) << (8 * b)
-            flen |= np.int64(buf[o + 12 + b]) << (8 * b)
-        if sec >= 2147483648:
-            sec -= 4294967296
-        p = (16 + flen + 3) & ~3
-        found = -1
-        for t in range(nk):
-            kk = (last + t) % nk
-            kl = key_len[kk]
-            if p + kl > n:
-                continue
-            ks = key_start[kk]
-            same = True
-            for b in range(kl):
-                if buf[o + p + b] != keys[ks + b]:
-                    same = False
-                    break
-            if same:
-                found = kk
-                break
-        if found < 0:
-            continue
-        last = found
-        q = p + key_len[found]
-        if q + 4 > n:
-            continue
-        count = np.int64(0)
-        for b in range(4):
-            count |= np.int64(buf[o + q + b]) << (8 * b)
-        q += 4
-        if count:
-            q = 4 + ((q - 4 + 7) & ~7)
-        if q + 8 * count > n:
-            continue
-        for k in range(count):
-            v = np.uint64(0)
-            base = o + q + 8 * k
-            for b in range(8):
-                v |= np.uint64(buf[base + b]) << np.uint64(8 * b)
-            flat_u[w + k] = v
-        w += count
-        lids[i] = key_lid[found]
-        stamps[i] = sec * 1_000_000_000 + nsec
-        counts[i] = count
-    return w
-
-
-class _Part:
-    """Decoded joint_states in arrival order: log/stamp ns, name list id, position count and
-    the positions back to back."""
-
-    __slots__ = ("log", "stamp", "lid", "count", "flat")
-
-    def __init__(self, log, stamp, lid, count, flat):
-        self.log, self.stamp, self.lid, self.count, self.flat = log, stamp, lid, count, flat
-
-    def __len__(self) -> int:
-        return self.lid.shape[0]
-
-    def split(self, k: int) -> tuple["_Part", "_Part"]:
-        f = int(self.count[:k].sum())
-        return (_Part(self.log[:k], self.stamp[:k], self.lid[:k], self.count[:k], self.flat[:f]),
-                _Part(self.log[k:], self.stamp[k:], self.lid[k:], self.count[k:], self.flat[f:]))
-
-    @staticmethod
-    def of(logs, stamps, lids, raws) -> "_Part":
-        return _Part(np.array(logs, dtype=np.int64), np.array(stamps, dtype=np.int64),
-                     np.array(lids, dtype=np.int64),
-                     np.array([len(r) >> 3 for r in raws], dtype=np.int64),
-                     np.frombuffer(b"".join(raws), dtype="<f8") if raws else np.zeros(0))
-
-    @staticmethod
-    def join(parts: list) -> "_Part":
-        if len(parts) == 1:
-            return parts[0]
-        return _Part(*(np.concatenate([getattr(p, a) for p in parts]) for a in _Part.__slots__))
-
-
-class _BatchDecoder:
-    """:func:`_decode` over a :class:`~singularity_monitor.bag.MessageBatch` range in one
-    compiled call while the name lists repeat; anything else goes through :func:`_decode`."""
-
-    def __init__(self, cache: _NameCache):
-        self.cache = cache
-        self.nkeys = -1
-
-    def _keys(self) -> None:
-        ids = self.cache.ids
-        if len(ids) == self.nkeys:
-            return
-        keys = list(ids)
-        self.keys = np.frombuffer(b"".join(keys), dtype=np.uint8) if keys else \
-            np.zeros(0, dtype=np.uint8)
-        self.key_len = np.array([len(k) for k in keys], dtype=np.int64)
-        self.key_start = np.zeros(len(keys), dtype=np.int64)
-        np.cumsum(self.key_len[:-1], out=self.key_start[1:])
-        self.key_lid = np.array([ids[k] for k in keys], dtype=np.int64)
-        self.nkeys = len(keys)
-
-    def decode(self, batch, a: int, b: int) -> _Part:
-        self._keys()
-        n = b - a
-        off, ln = batch.offset[a:b], batch.length[a:b]
-        lids = np.empty(n, dtype=np.int64)
-        stamps = np.zeros(n, dtype=np.int64)
-        counts = np.zeros(n, dtype=np.int64)
-        flat = np.empty(int(ln.sum()) // 8 + 1)
-        w = _decode_kernel(batch.buf, off, ln, self.keys, self.key_start, self.key_len,
-                           self.key_lid, lids, stamps, counts, flat)
-        odd = np.flatnonzero(lids == -2)
-        log = batch.log_time[a:b]
-        if not odd.shape[0]:
-            return _Part(log, stamps, lids, counts, flat[:w])
-        starts = np.zeros(n, dtype=np.int64)
-        np.cumsum(counts[:-1], out=starts[1:])
-        raws = [None] * n
-        for i in odd.tolist():
-            try:
-                lids[i], stamps[i], raw = _decode(batch.data(a + i), self.cache)
-            except (ValueError, struct.error, UnicodeDecodeError):
-                lids[i], stamps[i], raw = -1, 0, b""
-            raws[i] = np.frombuffer(raw, dtype="<f8")
-            counts[i] = raws[i].shape[0]
-        for i in range(n):
-            if raws[i] is None:
-                raws[i] = flat[starts[i]:starts[i] + counts[i]]
-        self._keys()
-        return _Part(log, stamps, lids, counts, np.concatenate(raws) if n else np.zeros(0))
-
-
-# --------------------------------------------------------------------------------------------
-# Merging by name (compiled: the per-message work of a block runs in one call)
-# --------------------------------------------------------------------------------------------
-
-TICK, INCOMPLETE, NONFINITE, NO_CHAIN_JOINT, MALFORMED = 0, 1, 2, 3, 4
-
-
-@nb.njit(cache=True)
-def _merge_kernel(lids, starts, counts, flat, maps, map_len, state, known, n_known, out_q,
-                  status):
-    n = state.shape[0]
-    rows = 0
-    for i in range(lids.shape[0]):
-        lid = lids[i]
-        if lid < 0 or counts[i] != map_len[lid]:
-            status[i] = MALFORMED
-            continue
-        s = starts[i]
-        touched = False
-        bad = False
-        for k in range(counts[i]):
-            j = maps[lid, k]
-            if j >= 0:
-                touched = True
-                v = flat[s + k]
-                if not np.isfinite(v):
-                    bad = True
-        if not touched:
-            status[i] = NO_CHAIN_JOINT
-            continue
-        if bad:
-            status[i] = NONFINITE
-            continue
-        for k in range(counts[i]):
-            j = maps[lid, k]
-            if j >= 0:
-                state[j] = flat[s + k]
-                if not known[j]:
-                    known[j] = True
-                    n_known[0] += 1
-        if n_known[0] == n:
-            out_q[rows, :] = state
-            rows += 1
-            status[i] = TICK
-        else:
-            status[i] = INCOMPLETE
-    return rows
-
-
-class _Merger:
-    """Per-name-list index maps plus the running configuration (see module doc, step 3)."""
-
-    def __init__(self, joint_names: list[str], cache: _NameCache):
-        self.index = {name: k for k, name in enumerate(joint_names)}
-        self.cache = cache
-        self.n = len(joint_names)
-        self.maps = np.full((0, 0), -1, dtype=np.int64)
-        self.map_len = np.zeros(0, dtype=np.int64)
-        self.state = np.zeros(self.n)
-        self.known = np.zeros(self.n, dtype=np.bool_)
-        self.n_known = np.zeros(1, dtype=np.int64)
-        self.extra: set[str] = set()
-        self.seen: set[str] = set()
-
-    def _sync_maps(self) -> None:
-        lists = self.cache.names
-        if len(lists) == len(self.map_len):
-            return
-        width = max(len(n) for n in lists) if lists else 0
-        maps = np.full((len(lists), max(width, 1)), -1, dtype=np.int64)
-        for lid, names in enumerate(lists):
-            for k, name in enumerate(names):
-                j = self.index.get(name, -1)
-                maps[lid, k] = j
-                (self.seen if j >= 0 else self.extra).add(name)
-        # An empty name list or a name given twice makes the message malformed (the monitor
-        # rejects it too): map_len -1 never equals a message's position count.
-        self.maps = maps
-        self.map_len = np.array([len(n) if n and len(set(n)) == len(n) else -1 for n in lists],
-                                dtype=np.int64)
-
-    def merge(self, lids: np.ndarray, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
-        """(configurations of the ticks (T, n), status per message)."""
-        counts = np.array([len(r) >> 3 for r in raws], dtype=np.int64)
-        flat = np.frombuffer(b"".join(raws), dtype="<f8") if raws else np.zeros(0)
-        return self.merge_arrays(lids, counts, flat)
-
-    def merge_arrays(self, lids: np.ndarray, counts: np.ndarray, flat: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`merge` with the positions back to back in ``flat`` (``counts`` per message)."""
-        self._sync_maps()
-        starts = np.zeros(len(lids), dtype=np.int64)
-        np.cumsum(counts[:-1], out=starts[1:])
-        out = np.empty((len(lids), self.n))
-        status = np.empty(len(lids), dtype=np.int64)
-        rows = _merge_kernel(lids, starts, counts, flat, self.maps, self.map_len, self.state,
-                             self.known, self.n_known, out, status)
-        return out[:rows], status
-
-
-def merge_joint_states(joint_names: list[str], messages: list[bytes]
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Convenience: merge CDR JointState messages -> (tick configurations, status per message:
-    0 tick, 1 incomplete, 2 non-finite, 3 no chain joint, 4 malformed)."""
-    cache = _NameCache()
-    merger = _Merger(joint_names, cache)
-    lids, raws = [], []
-    for data in messages:
-        try:
-            lid, _, raw = _decode(data, cache)
-        except (ValueError, struct.error, UnicodeDecodeError):
-            lid, raw = -1, b""
-        lids.append(lid)
-        raws.append(raw)
-    return merger.merge(np.array(lids, dtype=np.int64), raws)
-
-
-# --------------------------------------------------------------------------------------------
 # Streaming a bag into blocks of ticks
 # --------------------------------------------------------------------------------------------
-
-@dataclass
-class Skipped:
-    """Messages that did not make a tick, by reason."""
-    incomplete: int = 0       # before every chain joint was known
-    nonfinite: int = 0        # a chain joint's position was NaN or inf (tick skipped)
-    no_chain_joint: int = 0   # named none of the chain's joints (another publisher)
-    malformed: int = 0        # undecodable, no names, a name twice, or #positions != #names
-
-    def add(self, status: np.ndarray) -> None:
-        c = np.bincount(status, minlength=5)
-        self.incomplete += int(c[INCOMPLETE])
-        self.nonfinite += int(c[NONFINITE])
-        self.no_chain_joint += int(c[NO_CHAIN_JOINT])
-        self.malformed += int(c[MALFORMED])
-
 
 @dataclass
 class Block:
@@ -438,7 +84,7 @@ class _Source:
     notes: list = field(default_factory=list)
     report: object = None
     topic: str = ""
-    merger: Optional[_Merger] = None
+    merger: Optional[JointStateMerger] = None
 
     def open(self) -> BagReader:
         try:
@@ -479,16 +125,16 @@ class _Source:
         except Exception as exc:  # noqa: BLE001 - CommandError / UrdfError / ValueError
             raise ReplayError(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) \
                 from None
-        self.merger = _Merger(list(self.model.chain.names), self.cache)
+        self.merger = JointStateMerger(list(self.model.chain.names), self.cache)
 
     def blocks(self) -> Iterator[Block]:
         reader = self.open()
-        self.cache = _NameCache()
-        decoder = _BatchDecoder(self.cache)
+        self.cache = NameCache()
+        decoder = BatchDecoder(self.cache)
         if self.urdf_given:
             self._set_model(None)
         pending: list[tuple[int, bytes]] = []
-        self._parts: list[_Part] = []
+        self._parts: list[Decoded] = []
         self._held = 0  # messages in self._parts
         bar = _Progress(self.expected) if self.progress else None
         rd_seen = False
@@ -547,8 +193,8 @@ class _Source:
         logs, stamps, lids, raws = [], [], [], []
         for log_ns, data in pending:
             try:
-                lid, stamp, raw = _decode(data, self.cache)
-            except (ValueError, struct.error, UnicodeDecodeError):
+                lid, stamp, raw = decode(data, self.cache)
+            except DECODE_ERRORS:
                 lid, stamp, raw = -1, 0, b""
             logs.append(log_ns)
             stamps.append(stamp)
@@ -556,10 +202,10 @@ class _Source:
             raws.append(raw)
         pending.clear()
         if lids:
-            self._parts.append(_Part.of(logs, stamps, lids, raws))
+            self._parts.append(Decoded.of(logs, stamps, lids, raws))
             self._held += len(lids)
 
-    def _feed(self, part: _Part, bar) -> Iterator[Block]:
+    def _feed(self, part: Decoded, bar) -> Iterator[Block]:
         """Counts the messages of ``part`` and yields a block each time ``self.block`` are held
         (a block is never empty: after held-back messages it takes one more message)."""
         while len(part):
@@ -574,7 +220,7 @@ class _Source:
                     bar.update(self.messages)
 
     def _flush(self) -> Block:
-        part = _Part.join(self._parts)
+        part = Decoded.join(self._parts)
         self._parts, self._held = [], 0
         q, status = self.merger.merge_arrays(part.lid, part.count, part.flat)
         self.skipped.add(status)

@@ -139,10 +139,10 @@ def test_decoder_matches_rosbags(rng):
     from rclpy.serialization import serialize_message
     from rosbags.typesys import Stores, get_typestore
 
-    from singularity_monitor.replay import _NameCache, decode_joint_state
+    from singularity_monitor.joint_states import NameCache, decode_joint_state
 
     ts = get_typestore(Stores.ROS2_JAZZY)
-    cache = _NameCache()
+    cache = NameCache()
     for k in range(60):
         n = int(rng.integers(1, 9))  # empty arrays: rosbags rejects rclpy padding (docs/bag_format.md)
         names = [("j" * int(rng.integers(1, 7))) + str(i) for i in range(n)]
