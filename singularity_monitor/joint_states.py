@@ -54,7 +54,7 @@ import numpy as np
 __all__ = [
     "TICK", "INCOMPLETE", "NONFINITE", "NO_CHAIN_JOINT", "MALFORMED", "STATUS_NAMES",
     "NameCache", "Decoded", "BatchDecoder", "JointStateMerger", "Skipped",
-    "decode", "decode_joint_state", "parse_names", "read_stamp", "merge_joint_states",
+    "decode", "decode_joint_state", "parse_names", "read_stamp", "merge_joint_states", "warm_up",
 ]
 
 HEAD = struct.Struct("<iII")  # stamp.sec, stamp.nanosec, frame_id length (at byte 4)
@@ -376,9 +376,14 @@ class JointStateMerger:
     ``state`` (float64, chain order) and ``known`` (bool) are the merged configuration; they
     are updated in place. ``cache`` holds the name lists (ids) the messages refer to: pass the
     decoder's cache when merging decoded ids (:meth:`merge_arrays`); :meth:`merge_one` registers
-    names itself. ``seen`` / ``extra``: chain joints / other joints named by some message."""
+    names itself, and with ``max_lists`` restarts its cache when a new list would exceed that
+    many (bounds memory when a publisher keeps changing its list; a merger whose cache is shared
+    with a decoder must leave it None). ``seen`` / ``extra``: chain joints / other joints named
+    by some message."""
 
-    def __init__(self, joint_names: Sequence[str], cache: Optional[NameCache] = None):
+    def __init__(self, joint_names: Sequence[str], cache: Optional[NameCache] = None,
+                 max_lists: Optional[int] = None):
+        self.max_lists = max_lists
         self.joint_names = list(joint_names)
         self.index = {name: k for k, name in enumerate(self.joint_names)}
         self.cache = cache if cache is not None else NameCache()
@@ -418,8 +423,7 @@ class JointStateMerger:
         return int(self.n_known[0]) == self.n
 
     def reset_names(self) -> None:
-        """Forget the cached name lists (bounds memory when a publisher keeps changing its
-        list); only for a merger that owns its cache (:meth:`merge_one`)."""
+        """Forget the cached name lists (only for a merger that owns its cache)."""
         self.cache = NameCache()
         self.maps = np.full((0, 0), -1, dtype=np.int64)
         self.map_len = np.zeros(0, dtype=np.int64)
@@ -473,7 +477,11 @@ class JointStateMerger:
         else:
             if type(names) is not tuple:
                 names = tuple(names)
-            lid = self.cache.add(names)
+            lid = self.cache.by_names.get(names)
+            if lid is None:
+                if self.max_lists is not None and len(self.cache.names) >= self.max_lists:
+                    self.reset_names()
+                lid = self.cache.add(names)
             if lid >= len(self.map_len):
                 self._sync_maps()
             self._last_names, self._last_lid = names, lid
@@ -501,6 +509,14 @@ class JointStateMerger:
         if dup:
             return f"duplicate joint name(s) {', '.join(dup)}"
         return "malformed message"
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) :func:`_merge_kernel` for the position arrays the
+    monitor passes (writable and read-only float64), so the first live message is not delayed."""
+    m = JointStateMerger(["a"])
+    m.merge_one(("a",), np.zeros(1))
+    m.merge_one(("a",), np.frombuffer(bytes(8), dtype="<f8"))
 
 
 def merge_joint_states(joint_names: list[str], messages: list[bytes]

@@ -8,8 +8,9 @@ decides comes from :class:`MonitorState`:
   chain that cannot be used is recorded as the model error and the last valid model is kept.
 * :meth:`MonitorState.on_joint_state` merges a joint_states message by name into the last known
   configuration (any order, extra joints ignored, partial messages merged as
-  robot_state_publisher does), rejects bad messages with a reason, and when the configuration is
-  complete evaluates the margins core (lambda_min, Theorem 1 eq. 9, Theorem 2 eq. 14): one tick.
+  robot_state_publisher does) with :class:`~singularity_monitor.joint_states.JointStateMerger`
+  (the implementation the offline replay uses), rejects bad messages with a reason, and when
+  the configuration is complete evaluates the margins core (lambda_min, Theorem 1 eq. 9, Theorem 2 eq. 14): one tick.
 * :meth:`MonitorState.take_statuses` produces the diagnostic statuses of the window since the
   previous call (:mod:`singularity_monitor.diagnostics`) and starts a new window.
 
@@ -21,7 +22,6 @@ a message with no chain joint changes nothing and is no tick.
 """
 from __future__ import annotations
 
-import array
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
@@ -29,12 +29,15 @@ from typing import Any, Sequence
 import numpy as np
 
 from singularity_monitor import diagnostics as D
+from singularity_monitor import joint_states as JS
 from singularity_monitor import kinematics as K
 from singularity_monitor.margins import MarginModel, MarginSettings, Margins, parse_locations
 from singularity_monitor.urdf import Robot, parse_urdf
 
 #: Parameters of the node that are not the URDF, with their defaults.
 DEFAULT_NODE_NAME = "singularity_monitor"
+#: distinct joint_states name lists remembered (the cache restarts beyond that)
+NAME_LISTS_MAX = 64
 
 
 @dataclass(frozen=True)
@@ -136,7 +139,7 @@ class MonitorState:
         self._problems: dict[str, int] = {}
         self._messages = 0
         self._ticks_total = 0
-        self._index: dict[tuple[str, ...], Any] = {}
+        self._merger: JS.JointStateMerger | None = None
         self._known_by_name: dict[str, float] = {}
         self._install(None)
 
@@ -195,21 +198,13 @@ class MonitorState:
 
     def _install(self, model: MarginModel | None) -> None:
         # keep known positions by name across a model change (same joint, same position)
-        if self.model is not None:
-            for k in np.flatnonzero(self._known):
-                self._known_by_name[self._names[k]] = float(self._q[k])
+        if self._merger is not None:
+            self._known_by_name.update(self._merger.known_by_name())
         self.model = model
         names = list(model.chain.names) if model is not None else []
-        self._names = names
-        self._name_index = {n: k for k, n in enumerate(names)}
-        self._q = np.zeros(len(names))
-        self._known = np.zeros(len(names), dtype=bool)
-        for k, n in enumerate(names):
-            if n in self._known_by_name:
-                self._q[k] = self._known_by_name[n]
-                self._known[k] = True
-        self._n_known = int(self._known.sum())
-        self._index.clear()
+        self._merger = JS.JointStateMerger(names, max_lists=NAME_LISTS_MAX) if model is not None else None
+        if self._merger is not None:
+            self._merger.seed(self._known_by_name)
         nj = len(model.joint_names) if model is not None else 0
         nv = len(model.virtual_names) if model is not None else 0
         self.window = _Window(nj, nv)
@@ -242,62 +237,25 @@ class MonitorState:
         self._update_uncertainty()
 
     # -- joint states ------------------------------------------------------------------------
-    def _lookup(self, names: Sequence[str]) -> Any:
-        """(chain indices, message indices) or a rejection reason, cached per name list."""
-        key = tuple(names)
-        hit = self._index.get(key)
-        if hit is not None:
-            return hit
-        if len(set(key)) != len(key):
-            seen: set[str] = set()
-            dup = sorted({n for n in key if n in seen or seen.add(n)})
-            hit = f"duplicate joint name(s) {', '.join(dup)}"
-        else:
-            pairs = [(self._name_index[n], i) for i, n in enumerate(key) if n in self._name_index]
-            hit = (np.array([p[0] for p in pairs], dtype=np.intp),
-                   np.array([p[1] for p in pairs], dtype=np.intp))
-        if len(self._index) > 64:
-            self._index.clear()
-        self._index[key] = hit
-        return hit
-
     def on_joint_state(self, names: Sequence[str], positions: Sequence[float],
                        now: float) -> Margins | None:
         """Merge one joint_states message; the tick's margins, or None (no tick).
 
-        When the message is rejected, ``self.rejected`` holds the reason (else None).
+        ``positions``: rclpy's ``array.array('d')``, a float64 numpy array (the raw-CDR
+        decoder) or any sequence. When the message is rejected, ``self.rejected`` holds the
+        reason (else None). The merge is :meth:`JointStateMerger.merge_one` (the replay's).
         """
         self._messages += 1
         self.rejected = None
-        if self.model is None:
+        merger = self._merger
+        if merger is None:
             return None
-        n_names = len(names)
-        if n_names == 0:
-            return self._reject("empty message (no joint names)")
-        if n_names != len(positions):
-            return self._reject(f"{n_names} names but {len(positions)} positions")
-        hit = self._lookup(names)
-        if isinstance(hit, str):
-            return self._reject(hit)
-        chain_idx, msg_idx = hit
-        if chain_idx.size == 0:
+        status, reason = merger.merge_one(names, positions)
+        if status != JS.TICK:
+            if reason is not None:
+                self._reject(reason)
             return None
-        if isinstance(positions, (array.array, memoryview)) and \
-                getattr(positions, "typecode", "d") == "d":
-            pos = np.frombuffer(positions, dtype=np.float64)  # no copy (rclpy's float64[])
-        else:
-            pos = np.asarray(positions, dtype=np.float64)
-        values = pos[msg_idx]
-        if not np.isfinite(values).all():
-            bad = [names[i] for i, v in zip(msg_idx, values) if not math.isfinite(v)]
-            return self._reject(f"non-finite position for {', '.join(bad)}")
-        self._q[chain_idx] = values
-        if self._n_known < len(self._known):
-            self._known[chain_idx] = True
-            self._n_known = int(self._known.sum())
-            if self._n_known < len(self._known):
-                return None
-        m = self.model.evaluate(self._q)
+        m = self.model.evaluate(merger.state)
         self.latest = m
         self.window.add(m)
         self._ticks_total += 1
@@ -312,12 +270,13 @@ class MonitorState:
     @property
     def missing_joints(self) -> list[str]:
         """Chain joints no joint_states message has given yet."""
-        return [n for n, k in zip(self._names, self._known) if not k]
+        m = self._merger
+        return [] if m is None else [n for n, k in zip(m.joint_names, m.known) if not k]
 
     @property
     def positions(self) -> np.ndarray:
         """The merged configuration, chain order (a copy)."""
-        return self._q.copy()
+        return self._merger.state.copy() if self._merger is not None else np.zeros(0)
 
     def is_stale(self, now: float) -> bool:
         ref = self._last_tick if self._last_tick is not None else self._started

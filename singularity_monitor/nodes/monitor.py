@@ -23,7 +23,7 @@ Threads: joint_states is not served by the executor. A thread owned by the node
 (:class:`~singularity_monitor.nodes.fast_io.DedicatedSubscription`) waits on a wait set holding
 only that subscription (plus a stop and a SIGINT guard condition), takes every queued message
 as CDR bytes, decodes stamp / names / positions with
-:func:`singularity_monitor.replay.decode_joint_state`, runs the tick and publishes the three
+:func:`singularity_monitor.joint_states.decode_joint_state`, runs the tick and publishes the three
 per-tick messages pre-serialised. Everything else (parameter services, the diagnostics timer,
 the robot_description subscription) runs on whatever executor the node is added to. Model
 swaps and the diagnostics window are guarded by one lock shared with the tick thread. The
@@ -31,7 +31,6 @@ thread stops in :meth:`MonitorNode.destroy_node` and on context shutdown.
 """
 from __future__ import annotations
 
-import struct
 import threading
 import time
 from typing import Optional
@@ -50,7 +49,7 @@ from singularity_monitor.monitor_core import DEFAULT_NODE_NAME, MonitorConfig, M
 from singularity_monitor.nodes import ros_util as U
 from singularity_monitor.nodes.fast_io import CdrFloat64Out, CdrJointStateOut, \
     DedicatedSubscription
-from singularity_monitor.replay import _HEAD, _NameCache, decode_joint_state
+from singularity_monitor import joint_states as JS
 
 #: Parameters whose change rebuilds the model.
 MODEL_PARAMETERS = ("base_link", "tip_link", "lambda_0", "reference", "rows", "locations")
@@ -132,7 +131,8 @@ class MonitorNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                U.DIAGNOSTICS_QOS)
         self._lambda_out = CdrFloat64Out()
-        self._name_cache = _NameCache()
+        self._name_cache = JS.NameCache()
+        JS.warm_up()  # the merge kernel: compiled / loaded now, not on the first message
         self._out_model = None
         self._prepare_outputs()
 
@@ -265,16 +265,15 @@ class MonitorNode(Node):
         """One serialised joint_states message (called by the joint_states thread)."""
         cache = self._name_cache
         try:
-            _stamp, names, positions = decode_joint_state(raw, cache)
-            sec, nanosec = _HEAD.unpack_from(raw, 4)[:2]
-        except (ValueError, IndexError, struct.error):
-            # not little-endian CDR, or a case the fast decoder does not take (an empty name
-            # list on a fresh cache is IndexError there): let rclpy deserialise it
+            _stamp, names, positions = JS.decode_joint_state(raw, cache)
+            sec, nanosec = JS.read_stamp(raw)
+        except JS.DECODE_ERRORS:
+            # not little-endian CDR (or not decodable here): let rclpy deserialise it
             msg = deserialize_message(raw, JointState)
             names, positions = msg.name, msg.position
             sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
         if len(cache.names) > NAME_CACHE_MAX:
-            self._name_cache = _NameCache()
+            self._name_cache = JS.NameCache()
         self._tick(names, positions, sec, nanosec)
 
     def _tick(self, names, positions, sec: int, nanosec: int) -> None:
