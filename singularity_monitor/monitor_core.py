@@ -10,7 +10,8 @@ decides comes from :class:`MonitorState`:
   configuration (any order, extra joints ignored, partial messages merged as
   robot_state_publisher does) with :class:`~singularity_monitor.joint_states.JointStateMerger`
   (the implementation the offline replay uses), rejects bad messages with a reason, and when
-  the configuration is complete evaluates the margins core (lambda_min, Theorem 1 eq. 9, Theorem 2 eq. 14): one tick.
+  the configuration is complete evaluates the margins core (lambda_min, Theorem 1 eq. 9,
+  Theorem 2 eq. 14): one tick.
 * :meth:`MonitorState.take_statuses` produces the diagnostic statuses of the window since the
   previous call (:mod:`singularity_monitor.diagnostics`) and starts a new window.
 
@@ -202,8 +203,9 @@ class MonitorState:
             self._known_by_name.update(self._merger.known_by_name())
         self.model = model
         names = list(model.chain.names) if model is not None else []
-        self._merger = JS.JointStateMerger(names, max_lists=NAME_LISTS_MAX) if model is not None else None
-        if self._merger is not None:
+        self._merger = None
+        if model is not None:
+            self._merger = JS.JointStateMerger(names, max_lists=NAME_LISTS_MAX)
             self._merger.seed(self._known_by_name)
         nj = len(model.joint_names) if model is not None else 0
         nv = len(model.virtual_names) if model is not None else 0
