@@ -120,6 +120,53 @@ def test_timer_runs_duration_and_records(ros_context, tmp_path):
     assert counts == {"/joint_states": 50, "/tracer/target": 50, "/robot_description": 1}
 
 
+def test_record_topics_is_configurable_and_records_the_monitor(ros_context, tmp_path):
+    """The default record_topics picks up a monitor started beside the tracer; a custom list
+    records only what it names."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rosbags.rosbag2 import Reader
+
+    from singularity_monitor import resources
+    from singularity_monitor.nodes.monitor import MonitorNode
+    from singularity_monitor.nodes.tracer import TracerNode
+
+    d = resources.pr2_defaults()
+    monitor = MonitorNode(context=ros_context, parameter_overrides=[
+        Parameter("base_link", value=d["base_link"]), Parameter("tip_link", value=d["tip_link"])])
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(monitor)
+    bags = {}
+    try:
+        for label, extra in (("default", []),
+                             ("custom", [Parameter("record_topics", value=["joint_states"])])):
+            out = tmp_path / label
+            node = TracerNode(f"tracer_{label}", context=ros_context, parameter_overrides=[
+                Parameter("rate", value=100.0), Parameter("duration", value=0.2),
+                Parameter("record", value=str(out)), *extra])
+            ex.add_node(node)
+            try:
+                if label == "default":  # the monitor's topics are subscribed once discovered
+                    assert _spin_until(ex, lambda: not node.recorder.pending, 5.0)
+                assert _spin_until(ex, lambda: node.done, 10.0)
+                assert _spin_until(ex, node.recorded_all, 5.0)
+                _spin_until(ex, lambda: False, 0.3)  # let the last per-tick messages arrive
+            finally:
+                node.close()
+                ex.remove_node(node)
+                node.destroy_node()
+            with Reader(out) as reader:
+                bags[label] = {c.topic: c.msgcount for c in reader.connections}
+    finally:
+        monitor.destroy_node()
+    assert bags["custom"] == {"/joint_states": 20}
+    default = bags["default"]
+    assert default["/joint_states"] == 20 and default["/tracer_default/target"] == 20
+    # the monitor ticked on the tracer's joint_states and its outputs are in the same bag
+    for topic in ("lambda_min", "joint_margins", "geometry_margins"):
+        assert default[f"/singularity_monitor/{topic}"] >= 1, topic
+
+
 def test_reference_bag_respects_joint_limits():
     """Every joint_states message of the committed reference bag is within the URDF limits
     (limits parsed here from the URDF, messages decoded with rosbags)."""

@@ -179,6 +179,12 @@ class TracerNode(Node):
             offsets = [0.0] * n
         self.offsets = np.array(offsets)
         self.record = _text("record", p["record"]).strip()
+        topics = p["record_topics"]
+        if isinstance(topics, (str, bytes)) or not all(isinstance(t, str) and t.strip()
+                                                       for t in topics):
+            raise ValueError(f"parameter record_topics: must be a list of topic names, "
+                             f"got {topics!r}")
+        self.record_topics = [t.strip() for t in topics]
         self.tracer = Tracer(self.chain, self.curve, q0, settings)
 
     def _refuse_changes(self, params: list[Parameter]) -> SetParametersResult:
@@ -204,16 +210,26 @@ class TracerNode(Node):
             ROBOT_DESCRIPTION_TOPIC: "std_msgs/msg/String"})
 
     def recorded_topics(self) -> list[str]:
-        return [JOINT_STATES_TOPIC, ROBOT_DESCRIPTION_TOPIC, TARGET_TOPIC]
+        """The ``record_topics`` parameter (default: this node's topics, /diagnostics and the
+        monitor's per-tick topics)."""
+        return list(self.record_topics)
 
     @property
     def target_topic(self) -> str:
         return self.resolve_topic_name(TARGET_TOPIC)
 
     # -- stepping ----------------------------------------------------------------------------
+    def _own_recorded(self) -> list[tuple[str, str]]:
+        """(topic, counter key) of this node's streamed topics that record_topics includes."""
+        recorded = {self.resolve_topic_name(t) for t in self.record_topics}
+        return [(t, k) for t, k in ((JOINT_STATES_TOPIC, "joint_states"), (TARGET_TOPIC, "target"),
+                                    (ROBOT_DESCRIPTION_TOPIC, "robot_description"))
+                if self.resolve_topic_name(t) in recorded]
+
     def _recorder_ready(self) -> bool:
-        return self._pub_js.get_subscription_count() >= 1 and \
-            self._pub_target.get_subscription_count() >= 1
+        pubs = {"joint_states": self._pub_js, "target": self._pub_target}
+        return all(pubs[k].get_subscription_count() >= 1 for _, k in self._own_recorded()
+                   if k in pubs)
 
     def _on_timer(self) -> None:
         if self.done:
@@ -269,9 +285,8 @@ class TracerNode(Node):
         if self.recorder is None:
             return True
         counts = self.recorder.counts
-        return all(counts.get(self.resolve_topic_name(t), 0) >= self.published[k] for t, k in (
-            (JOINT_STATES_TOPIC, "joint_states"), (TARGET_TOPIC, "target"),
-            (ROBOT_DESCRIPTION_TOPIC, "robot_description")))
+        return all(counts.get(self.resolve_topic_name(t), 0) >= self.published[k]
+                   for t, k in self._own_recorded())
 
     def close(self) -> None:
         """Finalise the bag (idempotent); the node itself stays up."""
