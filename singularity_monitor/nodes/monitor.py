@@ -45,6 +45,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
 from singularity_monitor.diagnostics import Status
+from singularity_monitor.kinematics import warm_up as warm_up_kernels
 from singularity_monitor.monitor_core import DEFAULT_NODE_NAME, MonitorConfig, MonitorState
 from singularity_monitor.nodes import ros_util as U
 from singularity_monitor.nodes.fast_io import CdrFloat64Out, CdrJointStateOut, \
@@ -132,7 +133,10 @@ class MonitorNode(Node):
                                                U.DIAGNOSTICS_QOS)
         self._lambda_out = CdrFloat64Out()
         self._name_cache = JS.NameCache()
-        JS.warm_up()  # the merge kernel: compiled / loaded now, not on the first message
+        # Compile (or load from numba's cache) the merge and margins kernels now: on a fresh
+        # install a first-message compile takes seconds, and joint_states would overflow.
+        JS.warm_up()
+        warm_up_kernels()
         self._out_model = None
         self._prepare_outputs()
 

@@ -109,8 +109,12 @@ def run_ros_command(argv_name: str, ros_args: Sequence[str],
     """
     import rclpy
 
+    from singularity_monitor import joint_states, kinematics
+
     context = rclpy.Context()
     try:
+        joint_states.warm_up()
+        kinematics.warm_up()  # before rclpy owns SIGINT: a Ctrl-C during a first-run compile is not lost
         rclpy.init(args=[argv_name] + list(ros_args), context=context)
     except Exception as exc:  # noqa: BLE001 - rcl argument errors
         raise ValueError(f"bad --ros-args: {str(exc).splitlines()[0] if str(exc) else exc!r}") \
