@@ -38,6 +38,13 @@ def _decompose(x):
         x *= 1e100
         shift = -100
     e = int(math.floor((math.frexp(x)[1] - 1) * 0.30102999566398120))
+    r, e = _round10(x, e)
+    return r, e + shift
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _round10(x, e):
+    """x > 0 and its decimal exponent, exact or one too low -> (10-digit r, exponent e)."""
     if x >= _POW10[e + 331]:
         e += 1
     m = x / _POW10[e + 330]
@@ -53,7 +60,7 @@ def _decompose(x):
         if r >= 10_000_000_000:  # pragma: no cover - rounding edge
             r = (r + 5) // 10
             e += 1
-    return r, e + shift
+    return r, e
 
 
 # floor(log10(2**k)) for every biased binary exponent k of a normal double, computed exactly as
@@ -132,22 +139,7 @@ def _format(ints, floats, out):
             if ex == 0:
                 r, e = _decompose(x)
             else:
-                e = _E10[ex]
-                if x >= _POW10[e + 331]:
-                    e += 1
-                m = x / _POW10[e + 330]
-                if e >= 308:
-                    m -= 5e-10
-                r = np.int64(m * 1e9 + 0.5)
-                if r >= 10_000_000_000:
-                    r = (r + 5) // 10
-                    e += 1
-                elif r < 1_000_000_000:
-                    r = np.int64(m * 1e10 + 0.5)
-                    e -= 1
-                    if r >= 10_000_000_000:  # pragma: no cover - rounding edge
-                        r = (r + 5) // 10
-                        e += 1
+                r, e = _round10(x, _E10[ex])
             # 10 digits: r = hi * 100000 + lo, each half in 32-bit arithmetic
             hi = np.uint32(r // 100000)
             lo = np.uint32(r - np.int64(hi) * 100000)
