@@ -304,9 +304,13 @@ class MonitorState:
                 m.virtual_dlambda if m is not None else None,
                 w.virtual_min, self.virtual_bound, self.virtual_units, w.ticks))
         else:
+            # The documented lambda_min keys are always there, so dashboards need no special case.
+            keys = (("lambda_min", ""), ("lambda_0", D.fmt(self.config.lambda_0)),
+                    ("window_min", ""), ("ticks", "0"))
             for task in (D.LAMBDA_MIN, D.JOINT_MARGINS, D.GEOMETRY_MARGINS):
                 statuses.append(D.Status(D.STALE, D.status_name(node, task),
-                                         "no valid model yet (see inputs)", hw))
+                                         "no valid model yet (see inputs)", hw,
+                                         keys if task == D.LAMBDA_MIN else ()))
         stale = self.is_stale(now)
         stale_for = None if self._last_tick is None else now - self._last_tick
         notes = "; ".join(self.model.notes) if self.model is not None else ""

@@ -196,6 +196,10 @@ def test_no_model_yet(urdf_text):
     st = by_name(s.take_statuses(now=0.1))
     assert st["inputs"].level == D.ERROR and "no robot_description" in st["inputs"].message
     assert st["lambda_min"].level == D.STALE
+    # the documented keys are there before any model, so a dashboard needs no special case
+    keys = dict(st["lambda_min"].values)
+    assert keys["ticks"] == "0" and float(keys["lambda_0"]) == 0.01
+    assert {"lambda_min", "lambda_0", "window_min", "ticks"} <= set(keys)
 
 
 def test_fewer_joints_than_rows_is_a_chain_error(urdf_text):

@@ -2,13 +2,15 @@
 
 QoS choices:
 
-* :data:`JOINT_STATES_QOS` - best effort, volatile, keep last 100: a best-effort subscription
-  matches both reliable publishers (joint_state_broadcaster) and best-effort ones; depth 100
-  absorbs a 0.1 s executor hiccup at 1 kHz without loss.
+* :data:`JOINT_STATES_QOS` - best effort, volatile, keep last 1000: a best-effort subscription
+  matches both reliable publishers (joint_state_broadcaster) and best-effort ones; depth 1000
+  absorbs a 1 s stall of the process (a loaded machine, a model rebuild) at 1 kHz without loss.
 * :data:`ROBOT_DESCRIPTION_QOS` - reliable, transient_local, depth 1: what
   robot_state_publisher offers, so the latched URDF arrives even when published earlier.
-* :data:`TICK_QOS` - reliable, volatile, keep last 100 for per-tick outputs: a reliable
-  publisher serves reliable and best-effort subscribers (plotters, recorders).
+* :data:`TICK_QOS` - reliable, volatile, keep last 1000 for per-tick outputs: a reliable
+  publisher serves reliable and best-effort subscribers (plotters, recorders); keep-last
+  history overwrites samples a slow reliable subscriber has not acknowledged, so it holds 1 s
+  at 1 kHz.
 * :data:`DIAGNOSTICS_QOS` - reliable, volatile, depth 10 (diagnostic_updater's default).
 """
 from __future__ import annotations
@@ -20,13 +22,13 @@ from typing import Callable, Sequence
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-JOINT_STATES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+JOINT_STATES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                               reliability=ReliabilityPolicy.BEST_EFFORT,
                               durability=DurabilityPolicy.VOLATILE)
 ROBOT_DESCRIPTION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                                    reliability=ReliabilityPolicy.RELIABLE,
                                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
-TICK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+TICK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
