@@ -30,6 +30,26 @@ def test_cdr_joint_state_out_round_trip():
     assert list(empty.name) == [] and list(empty.position) == []
 
 
+def test_cdr_joint_state_out_reads_in_rclpy_and_rosbags():
+    """Every name-list alignment: rclpy and the strict rosbags deserialiser both read it."""
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    for n in range(1, 9):
+        for extra in range(4):
+            names = [("j" * (1 + (k + extra) % 4)) + str(k) for k in range(n)]
+            out = CdrJointStateOut(names)
+            out.position[:] = np.arange(n) * 0.5
+            out.velocity[:] = -np.arange(n)
+            out.set_stamp(7, 8)
+            for msg in (deserialize_message(out.data(), JointState),
+                        ts.deserialize_cdr(out.data(), "sensor_msgs/msg/JointState")):
+                assert list(msg.name) == names and len(msg.effort) == 0
+                assert list(msg.position) == list(np.arange(n) * 0.5)
+                assert list(msg.velocity) == list(-np.arange(n, dtype=float))
+                assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (7, 8)
+
+
 def test_cdr_float64_out_round_trip():
     out = CdrFloat64Out()
     out.set(0.1 + 0.2)

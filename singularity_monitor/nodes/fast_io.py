@@ -163,9 +163,13 @@ class CdrJointStateOut:
         raw = serialize_message(msg)
         if raw[1] != 1:
             raise RuntimeError("expected little-endian CDR")
-        self._buf = bytearray(raw)
         p0 = _find_once(raw, p_mark.astype("<f8").tobytes()) if n else 0
         v0 = _find_once(raw, v_mark.astype("<f8").tobytes()) if n else 0
+        if n:
+            # Fast CDR pads to 8 after the empty effort sequence's length; strict readers
+            # (rosbags) reject those trailing bytes, every reader accepts the minimal form.
+            raw = raw[:v0 + 8 * n + 4]
+        self._buf = bytearray(raw)
         self.position = np.frombuffer(self._buf, dtype="<f8", count=n, offset=p0)
         self.velocity = np.frombuffer(self._buf, dtype="<f8", count=n, offset=v0)
         self.position[:] = 0.0

@@ -18,7 +18,6 @@ parameter, and later changes are refused with a reason. In-process use (the demo
 """
 from __future__ import annotations
 
-import array
 import math
 import time
 from typing import Any, Optional
@@ -34,6 +33,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from singularity_monitor import resources
+from singularity_monitor.nodes.fast_io import CdrJointStateOut
 from singularity_monitor.nodes.ros_util import ROBOT_DESCRIPTION_QOS
 from singularity_monitor.tracer import (Lissajous, QpSettings, StepResult, Tracer, TracerError,
                                         tip_position)
@@ -112,8 +112,9 @@ class TracerNode(Node):
         self._pub_urdf = self.create_publisher(String, ROBOT_DESCRIPTION_TOPIC,
                                                ROBOT_DESCRIPTION_QOS)
         self.published = {"joint_states": 0, "target": 0, "robot_description": 0}
-        self._js = JointState()
-        self._js.name = list(self.chain.names)
+        # Pre-serialised: no per-step message conversion, and the minimal CDR form that strict
+        # readers (rosbags) accept whatever the joint names' lengths.
+        self._js = CdrJointStateOut(self.chain.names)
         self._target = PointStamped()
         self._target.header.frame_id = self.chain.base_link
         self._t0_ns: Optional[int] = None
@@ -252,12 +253,12 @@ class TracerNode(Node):
         stamp_ns = self._t0_ns + int(round(self.tracer.t * 1e9))
         sec, nsec = divmod(stamp_ns, 1_000_000_000)
         js = self._js
-        js.header.stamp.sec, js.header.stamp.nanosec = int(sec), int(nsec)
-        js.position = array.array("d", (r.theta + self.offsets).tolist())
-        js.velocity = array.array("d", r.qdot.tolist())
-        self._pub_js.publish(js)
+        js.set_stamp(int(sec), int(nsec))
+        js.position[:] = r.theta + self.offsets
+        js.velocity[:] = r.qdot
+        self._pub_js.publish(js.data())
         tg = self._target
-        tg.header.stamp = js.header.stamp
+        tg.header.stamp.sec, tg.header.stamp.nanosec = int(sec), int(nsec)
         target = self.curve.position(self.tracer.t)  # the target at the published state's time
         tg.point.x, tg.point.y, tg.point.z = (float(v) for v in target)
         self._pub_target.publish(tg)
