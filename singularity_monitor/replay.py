@@ -396,7 +396,7 @@ class ReplayResult:
     files: list
 
 
-def _prepare_out(out_dir: Path) -> None:
+def prepare_out(out_dir: Path) -> None:
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         probe = out_dir / ".write_test"
@@ -416,7 +416,7 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
     ``model_factory(urdf_text)`` builds the MarginModel: called with None when ``urdf_given``
     (the caller has its own URDF), else with the recorded robot_description text."""
     bag, out_dir = Path(bag), Path(out_dir)
-    _prepare_out(out_dir)
+    prepare_out(out_dir)
     src = _Source(bag, model_factory, urdf_given, joint_states_topic, block, progress)
     csv_path = out_dir / "margins.csv"
     tmp = out_dir / "margins.csv.part"

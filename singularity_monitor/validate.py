@@ -91,10 +91,10 @@ def validate(traj: Trajectory, out_dir, factors: Sequence[float] = FACTORS,
              range_trans: float = RANGE_TRANS, samples: int = SAMPLES,
              plots: bool = True) -> ValidateResult:
     """Run steps 1-3 on ``traj``; writes summary.json and plots into ``out_dir``."""
-    from singularity_monitor.replay import _prepare_out
+    from singularity_monitor.replay import prepare_out
 
     out_dir = Path(out_dir)
-    _prepare_out(out_dir)
+    prepare_out(out_dir)
     model = traj.model
     l0 = float(model.settings.lambda_0)
     res = model.evaluate_batch(traj.q)

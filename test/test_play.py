@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 import pytest
 
 from test_replay import BASE, REFERENCE, TIP, read_csv, read_stamps

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import struct
 import threading
-from typing import Callable, Optional, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy

@@ -16,7 +16,6 @@ QoS choices:
 from __future__ import annotations
 
 import math
-import sys
 from typing import Callable, Sequence
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
