@@ -44,6 +44,7 @@ class DemoResult:
     lambda_0: float
     bottleneck_joint: Optional[tuple[str, float]]
     bottleneck_virtual: Optional[tuple[str, float]]
+    singular_ticks: int = 0  # ticks with lambda_min < lambda_0 (every margin 0 there)
     published: dict[str, int] = field(default_factory=dict)
     recorded: dict[str, int] = field(default_factory=dict)
     dropped: dict[str, int] = field(default_factory=dict)
@@ -141,6 +142,9 @@ def run_demo(out: Path = DEFAULT_OUT, duration: Optional[float] = None,
             lam.append(msg.data)
 
         def on_margins(msg, into):
+            # Inside D every margin is 0 (eq. 9, 14): the bottleneck is sought outside it.
+            if len(msg.position) and max(msg.position) == 0.0:
+                return
             for name, value in zip(msg.name, msg.position):
                 if value < into.get(name, math.inf):
                     into[name] = value
@@ -208,7 +212,7 @@ def run_demo(out: Path = DEFAULT_OUT, duration: Optional[float] = None,
             unsolved=tr.unsolved, rms_error=trace_err[0], max_error=trace_err[1],
             lambda_min=(min(lam), max(lam)) if lam else (math.nan, math.nan), lambda_0=lambda_0,
             bottleneck_joint=_argmin(joint_min), bottleneck_virtual=_argmin(virtual_min),
-            published=published, recorded=recorded, dropped=dropped)
+            singular_ticks=sum(1 for v in lam if v < lambda_0), published=published, recorded=recorded, dropped=dropped)
     finally:
         if recorder is not None:
             recorder.close()
@@ -245,12 +249,15 @@ def format_table(r: DemoResult) -> str:
     def vunit(name: str) -> str:
         return "m" if name.rsplit("/", 1)[-1].startswith("t") else "rad"
 
+    outside = "  (ticks outside the region)" if r.singular_ticks else ""
     rows = [
         ("simulated / wall time", f"{r.sim_time:.2f} s / {r.wall_time:.2f} s ({r.steps} steps)"),
         ("lambda_min min / max", f"{r.lambda_min[0]:.5f} / {r.lambda_min[1]:.5f} "
                                  f"(lambda_0 = {r.lambda_0:g})"),
-        ("bottleneck joint", margin(r.bottleneck_joint, lambda _n: "rad")),
-        ("bottleneck virtual joint", margin(r.bottleneck_virtual, vunit)),
+        ("ticks in singular region", f"{r.singular_ticks} of {r.ticks}"
+                                    + (" (ENTERS the singular region)" if r.singular_ticks else "")),
+        ("bottleneck joint", margin(r.bottleneck_joint, lambda _n: "rad") + outside),
+        ("bottleneck virtual joint", margin(r.bottleneck_virtual, vunit) + outside),
         ("tracking error rms / max", f"{r.rms_error * 1e3:.3f} mm / {r.max_error * 1e3:.3f} mm"),
         ("QP steps not solved", str(r.unsolved)),
         ("ticks", str(r.ticks)),

@@ -55,3 +55,27 @@ def test_demo_bad_input_is_one_line(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "period-fraction" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_demo_with_the_papers_joint_offset_reports_the_singular_ticks(tmp_path):
+    """delta theta_4 = 0.1 rad (the paper's Fig. 9 experiment): the table's count of ticks in
+    the singular region equals the recorded lambda_min values below lambda_0 (read back with
+    rosbags), and the bottleneck is taken outside the region (a positive margin)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    out = tmp_path / "offset"
+    proc = _run("--out", str(out), "--ros-args", "-p",
+                "joint_offsets:=[0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0]")
+    assert proc.returncode == 0, proc.stderr
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(out) as reader:
+        conns = [c for c in reader.connections if c.topic == "/singularity_monitor/lambda_min"]
+        lams = [ts.deserialize_cdr(raw, c.msgtype).data for c, _, raw in
+                reader.messages(connections=conns)]
+    inside = sum(1 for v in lams if v < 0.01)
+    m = re.search(r"^ticks in singular region\s+(\d+) of (\d+)", proc.stdout, re.M)
+    assert m and int(m.group(1)) == inside and int(m.group(2)) == len(lams)
+    joint = re.search(r"^bottleneck joint\s+(\S+)\s+([\d.]+) rad", proc.stdout, re.M)
+    assert inside > 0 and "ENTERS" in proc.stdout  # as in the paper: 0.1 rad > the 0.086 bound
+    assert joint and float(joint.group(2)) > 0.0
