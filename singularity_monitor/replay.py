@@ -451,7 +451,12 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
                                       res.joint_dlambda, res.joint_margin,
                                       res.virtual_dlambda, res.virtual_margin])
             writer.write(np.column_stack([blk.stamp_ns, blk.log_ns]), floats)
-            mins = np.column_stack([res.lambda_min, res.joint_margin, res.virtual_margin])
+            # Margins are 0 inside D (eq. 9, 14): the smallest margin of an element, and so the
+            # bottleneck, is sought among the ticks outside it (singular_ticks counts the rest).
+            out_d = (res.lambda_min >= model.settings.lambda_0)[:, None]
+            mins = np.column_stack([res.lambda_min,
+                                    np.where(out_d, res.joint_margin, np.inf),
+                                    np.where(out_d, res.virtual_margin, np.inf)])
             minima.update(mins, ticks, blk.log_ns, blk.stamp_ns)
             series.add(t, res.lambda_min, np.column_stack([res.joint_dlambda,
                                                            res.virtual_dlambda]),

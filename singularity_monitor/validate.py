@@ -110,14 +110,16 @@ def validate(traj: Trajectory, out_dir, factors: Sequence[float] = FACTORS,
                "nominal_min_at_t": float(t[int(np.argmin(res.lambda_min))]),
                "factors": list(factors),
                "units": "rad for revolute joints and r* axes, m for prismatic joints and t* axes"}
-    if res.lambda_min.min() < l0:
-        notes.append("the recorded trajectory itself enters the singular region: its margins "
-                     "are 0 there and the offsets below are 0")
+    outside = res.lambda_min >= l0
+    if not outside.all():
+        notes.append(f"the recorded trajectory itself enters the singular region in "
+                     f"{int((~outside).sum())} ticks (margins 0 there): bottlenecks are sought "
+                     "among the ticks outside it")
     files = []
     perturbed_plots = []
 
     # 1 + 2: joint bottleneck and offsets
-    jb = _argmin2(res.joint_margin)
+    jb = _argmin2(np.where(outside[:, None], res.joint_margin, np.inf))
     if jb is None:
         summary["bottleneck_joint"] = None
         notes.append("every joint margin is unbounded: no joint bottleneck")
@@ -141,7 +143,7 @@ def validate(traj: Trajectory, out_dir, factors: Sequence[float] = FACTORS,
                                 f"Constant offset on {jnames[j]} (bound γθ = {gamma:.4g} rad "
                                 f"at t = {t[k]:.2f} s), cf. Fig. 9"))
 
-    vb = _argmin2(res.virtual_margin)
+    vb = _argmin2(np.where(outside[:, None], res.virtual_margin, np.inf))
     if vb is None:
         summary["bottleneck_virtual_joint"] = None
         if model.locations:

@@ -42,7 +42,8 @@ def _js(names, positions, k, stamped=True):
 
 
 def write_bag(path: Path, n: int = 160, urdf: str | None = "default", specials: bool = True,
-              names=PR2_JOINTS, chunk_size: int = 768 * 1024, stamped: bool = True) -> Path:
+              names=PR2_JOINTS, chunk_size: int = 768 * 1024, stamped: bool = True,
+              qfun=None) -> Path:
     """A PR2 joint_states bag. specials: a partial message, a message of another publisher, a
     NaN message, shuffled name order and an extra joint."""
     from rclpy.serialization import serialize_message
@@ -58,7 +59,7 @@ def write_bag(path: Path, n: int = 160, urdf: str | None = "default", specials: 
         w.write("/robot_description",
                 serialize_message(String(data=pr2_arm_text() if urdf == "default" else urdf)), T0)
     for k in range(n):
-        q = _q(k)
+        q = (qfun or _q)(k)
         msg_names, pos = list(names), list(q)
         if specials and k % 3 == 1:
             order = [6, 2, 0, 5, 1, 4, 3]
@@ -459,3 +460,31 @@ def test_unstamped_joint_states_use_log_time(tmp_path):
     k = s["lambda_min"]["tick"]
     assert s["lambda_min"]["t"] == pytest.approx((ticks[k][1] - ticks[0][1]) * 1e-9)
     assert s["duration_s"] == pytest.approx((ticks[-1][1] - ticks[0][1]) * 1e-9)
+
+
+def test_bottleneck_is_sought_outside_the_singular_region(tmp_path, pin_arm):
+    """A trajectory that dips into D: margins are 0 there, so the summary's smallest margins
+    (and the bottleneck) come from the ticks outside it; both sides computed with Pinocchio."""
+    from singularity_monitor.cli import main
+
+    def q_dip(k):  # the elbow opens towards the straight-arm singularity and back
+        q = _q(k)
+        q[3] = -0.6 - 0.5 * (1 + math.cos(k / 15)) / 2
+        return q
+
+    bag = write_bag(tmp_path / "bag", n=120, specials=False, qfun=q_dip)
+    assert main(["replay", str(bag), "--out", str(tmp_path / "out"), "--no-plots",
+                 "--locations", "none"]) == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    ticks, _ = rosbags_ticks(bag)
+    lam_fn = lambda q: pin_lambda_min(pin_arm, q, "spatial", list(range(6)))  # noqa: E731
+    lams = np.array([lam_fn(t[2]) for t in ticks])
+    inside = lams < LAMBDA_0
+    assert 0 < inside.sum() < len(ticks)  # the test trajectory does dip into D
+    assert s["lambda_min"]["singular_ticks"] == int(inside.sum())
+    fd = np.array([fd_margins(lam_fn, t[2], range(6))[2] for t, ins in zip(ticks, inside)
+                   if not ins])
+    kk, jj = np.unravel_index(np.argmin(fd), fd.shape)
+    assert s["bottleneck_joint"]["name"] == PR2_JOINTS[jj]
+    assert s["bottleneck_joint"]["margin"] == pytest.approx(fd[kk, jj], rel=1e-4)
+    assert s["bottleneck_joint"]["margin"] > 0

@@ -89,3 +89,30 @@ def test_validate_bad_input(tmp_path, capsys):
     assert main(["validate", str(bag), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--urdf" in err
+
+
+def test_bottleneck_outside_the_region_when_the_trajectory_dips_into_it(tmp_path):
+    """On a trajectory that enters D the bottleneck comes from a tick outside it (a positive
+    bound at a tick whose lambda_min, computed with Pinocchio, is >= lambda_0)."""
+    import math
+
+    from singularity_monitor.cli import main
+    from test_replay import _q
+
+    def q_dip(k):
+        q = _q(k)
+        q[3] = -0.6 - 0.5 * (1 + math.cos(k / 15)) / 2
+        return q
+
+    bag = write_bag(tmp_path / "bag", n=120, specials=False, qfun=q_dip)
+    out = tmp_path / "out"
+    assert main(["validate", str(bag), "--out", str(out), "--exact-steps", "2", "--no-plots",
+                 "--locations", "none"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    ticks, _ = rosbags_ticks(bag)
+    arm = PinArm(pr2_arm_text(), BASE, TIP, PR2_JOINTS)
+    lams = [pin_lambda_min(arm, t[2], "spatial", ROWS) for t in ticks]
+    assert min(lams) < s["lambda_0"]
+    b = s["bottleneck_joint"]
+    assert b["margin"] > 0 and lams[b["step"]] >= s["lambda_0"]
+    assert any("enters the singular region" in n for n in s["notes"])
