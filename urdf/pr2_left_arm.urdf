@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- PR2 left arm, kinematics only: torso_lift_link to l_gripper_tool_frame (7 DOF).
+<!-- PR2 left arm, kinematics only, torso_lift_link to l_gripper_tool_frame (7 DOF).
      Joint names, axes, origins, position and velocity limits and continuous joints as in the
      PR2 description (example-robot-data's pr2.urdf is the reference; test_pr2_urdf.py checks
      that both give the same forward kinematics and Jacobian). Written for singularity_monitor. -->

@@ -154,6 +154,15 @@ class MonitorNode(Node):
             self, JointState, JOINT_STATES_TOPIC, U.JOINT_STATES_QOS, self._on_raw_joint_state,
             self._on_tick_error, name=f"{self.get_name()}_joint_states")
         self._js.start()
+        if self.state.model is None:  # say what the node waits for, not just stay silent
+            cfg = self.state.config
+            if not (cfg.base_link and cfg.tip_link):
+                self._log.warning("base_link and tip_link are not set: no chain to monitor "
+                                  "(e.g. --ros-args --params-file config/monitor.yaml)")
+            if self._urdf_sub is not None:
+                self._log.info(f"waiting for the URDF on "
+                               f"{self.resolve_topic_name(ROBOT_DESCRIPTION_TOPIC)} "
+                               "(robot_state_publisher) or the robot_description parameter")
 
     def destroy_node(self) -> None:
         """Stop the joint_states thread (wake + join), then destroy the node as usual."""
