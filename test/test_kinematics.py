@@ -158,3 +158,20 @@ def test_spatial_jacobian_does_not_depend_on_the_last_joint():
     q = configs(chain, 1)[0]
     d = K.jacobian_derivative(chain, q)
     assert np.all(d[-1] == 0.0)
+
+
+def test_product_of_exponentials_with_the_chain_twists(pr2_chain, rng):
+    """Eq. 2 written out with lie.exp_twist on the chain's twists at theta = 0 gives the same
+    tip pose and child-link frames as the compiled kernel, and eq. 3 its columns."""
+    from singularity_monitor import kinematics as K
+    from singularity_monitor.lie import adjoint, exp_twist
+
+    for _ in range(5):
+        q = rng.uniform(-1.0, 1.0, pr2_chain.n)
+        jac, frames, tip = K.forward(pr2_chain, q)
+        g = np.eye(4)
+        for i, (xi, theta) in enumerate(zip(pr2_chain.twists, q)):
+            assert np.allclose(jac[:, i], adjoint(g) @ xi, atol=1e-12)  # xi'_i = Ad_g xi_i
+            g = g @ exp_twist(xi, theta)
+            assert np.allclose(frames[i + 1], g @ pr2_chain.frames[i], atol=1e-12)
+        assert np.allclose(tip, g @ pr2_chain.tip, atol=1e-12)
