@@ -29,3 +29,17 @@ def test_every_command_has_help():
                               cwd=REPO, capture_output=True, text=True, timeout=60)
         assert proc.returncode == 0, proc.stderr
         assert "usage:" in proc.stdout and "Traceback" not in proc.stderr
+
+
+def test_negative_positions_need_no_equals_sign():
+    """`--positions -0.3,...` (what a user types) means the same as `--positions=-0.3,...`."""
+    import json
+
+    q = "-0.3,0.2,1.0,-1.2,0.5,-0.8,0.1"
+    outs = []
+    for args in (["--positions", q], [f"--positions={q}"]):
+        proc = subprocess.run([sys.executable, "-m", "singularity_monitor", "analyze", *args,
+                               "--json"], cwd=REPO, capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 0, proc.stderr
+        outs.append(json.loads(proc.stdout))
+    assert outs[0] == outs[1]
