@@ -390,7 +390,7 @@ def test_reference_bag_matches_live_monitor_tick_for_tick(tmp_path):
             ours = data[k, col[f"margin/{name}"]]
             assert (math.isinf(ours) and math.isinf(margin)) or \
                 ours == pytest.approx(margin, rel=1e-8, abs=1e-12)
-    assert matched >= 0.95 * len(joint)
+    assert matched == len(joint) == len(data)  # the demo's monitor ticked on every message
     for m in geom:
         k = by_stamp.get(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
         if k is None:
@@ -400,8 +400,49 @@ def test_reference_bag_matches_live_monitor_tick_for_tick(tmp_path):
             ours = data[k, col[f"margin/{name}"]]
             assert (math.isinf(ours) and math.isinf(margin)) or \
                 ours == pytest.approx(margin, rel=1e-8, abs=1e-12)
-    if len(lam) == len(joint) == len(rows):  # Float64 has no stamp: same order as joint_margins
-        np.testing.assert_allclose(data[rows, col["lambda_min"]], lam, rtol=1e-8, atol=1e-12)
+    assert len(lam) == len(joint)  # Float64 has no stamp: same order as joint_margins
+    np.testing.assert_allclose(data[rows, col["lambda_min"]], lam, rtol=1e-8, atol=1e-12)
+
+
+def test_reference_bag_diagnostics_agree_with_replay(tmp_path):
+    """Every /diagnostics array the live monitor recorded: its latest-tick values are replay's
+    row for that tick (found by lambda_min), window_min is a replayed lambda_min no smaller than
+    the trajectory's minimum, and the windows' tick counts add up to at most every tick."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from singularity_monitor.cli import main
+
+    assert main(["replay", str(REFERENCE), "--out", str(tmp_path), "--no-plots"]) == 0
+    header, data = read_csv(tmp_path / "margins.csv")
+    col = {c: i for i, c in enumerate(header)}
+    lam = data[:, col["lambda_min"]]
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    arrays = []
+    with Reader(REFERENCE) as r:
+        conns = [c for c in r.connections if c.topic == "/diagnostics"]
+        for conn, _t, raw in r.messages(connections=conns):
+            arrays.append(ts.deserialize_cdr(raw, conn.msgtype))
+    assert arrays
+    checked, ticks = 0, 0
+    for arr in arrays:
+        st = {s.name.split(": ", 1)[1]: {kv.key: kv.value for kv in s.values} for s in arr.status}
+        ticks += int(st["lambda_min"]["ticks"])
+        if st["lambda_min"]["ticks"] == "0":
+            continue
+        latest = float(st["lambda_min"]["lambda_min"])
+        k = int(np.argmin(np.abs(lam - latest)))
+        assert lam[k] == pytest.approx(latest, rel=1e-9)
+        window_min = float(st["lambda_min"]["window_min"])
+        assert np.isclose(lam, window_min, rtol=1e-9).any() and window_min >= lam.min() * (1 - 1e-9)
+        for task in ("joint margins", "geometry margins"):
+            for key, value in st[task].items():
+                ours = data[k, col[key if key.startswith("dlambda/") else f"margin/{key}"]]
+                v = float(value)
+                assert (math.isinf(ours) and math.isinf(v)) or \
+                    ours == pytest.approx(v, rel=1e-8, abs=1e-12), (task, key)
+        checked += 1
+    assert checked >= 1 and ticks <= len(lam)
 
 
 def test_fastcsv_round_trip(rng):
