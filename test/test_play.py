@@ -2,12 +2,11 @@
 output for the played reference bag equals replay's CSV, matched by the joint_states stamp."""
 from __future__ import annotations
 
-import math
 import time
 
 import pytest
 
-from test_replay import BASE, REFERENCE, TIP, read_csv, read_stamps
+from test_replay import BASE, REFERENCE, TIP, match_margin_messages, read_csv, read_stamps
 
 pytestmark = pytest.mark.skipif(not (REFERENCE / "metadata.yaml").is_file(),
                                 reason="no reference bag")
@@ -64,16 +63,7 @@ def test_play_into_live_monitor_matches_replay(ros_context, tmp_path):
         for n in (player, probe, mon):
             n.destroy_node()
     assert player.error is None and player.published == len(data) + 1
-    matched = 0
-    for m in got:
-        k = by_stamp.get(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
-        assert k is not None
-        matched += 1
-        for name, margin, d in zip(m.name, m.position, m.velocity):
-            assert data[k, col[f"dlambda/{name}"]] == pytest.approx(d, rel=1e-9, abs=1e-12)
-            ours = data[k, col[f"margin/{name}"]]
-            assert (math.isinf(ours) and math.isinf(margin)) or \
-                ours == pytest.approx(margin, rel=1e-9, abs=1e-12)
+    matched = len(match_margin_messages(got, data, col, by_stamp, rel=1e-9))
     # the subscription is best effort, but the monitor's dedicated joint_states thread keeps
     # up with the player in-process: every message is a tick
     assert matched == len(data)

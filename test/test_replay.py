@@ -354,6 +354,22 @@ def test_single_mcap_and_urdf_option(tmp_path):
 
 
 @pytest.mark.skipif(not (REFERENCE / "metadata.yaml").is_file(), reason="no reference bag")
+def match_margin_messages(msgs, data, col, by_stamp, rel: float) -> list[int]:
+    """Compare per-tick margin messages (JointState: name, position = margin, velocity =
+    dlambda) with replay's CSV rows found by the source stamp; the matched row of each."""
+    rows = []
+    for m in msgs:
+        k = by_stamp.get(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+        assert k is not None, "a per-tick message whose stamp is no replayed tick"
+        rows.append(k)
+        for name, margin, d in zip(m.name, m.position, m.velocity):
+            assert data[k, col[f"dlambda/{name}"]] == pytest.approx(d, rel=rel, abs=1e-12)
+            ours = data[k, col[f"margin/{name}"]]
+            assert (math.isinf(ours) and math.isinf(margin)) or \
+                ours == pytest.approx(margin, rel=rel, abs=1e-12)
+    return rows
+
+
 def test_reference_bag_matches_live_monitor_tick_for_tick(tmp_path):
     """The monitor's per-tick topics recorded in the reference bag (read with rosbags) against
     replay's CSV, matched by the source joint_states stamp."""
@@ -377,29 +393,9 @@ def test_reference_bag_matches_live_monitor_tick_for_tick(tmp_path):
             elif conn.topic.endswith("/geometry_margins"):
                 geom.append(ts.deserialize_cdr(raw, conn.msgtype))
     assert joint and geom and lam
-    matched = 0
-    rows = []
-    for m in joint:
-        k = by_stamp.get(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
-        if k is None:
-            continue
-        rows.append(k)
-        matched += 1
-        for name, margin, d in zip(m.name, m.position, m.velocity):
-            assert data[k, col[f"dlambda/{name}"]] == pytest.approx(d, rel=1e-8, abs=1e-12)
-            ours = data[k, col[f"margin/{name}"]]
-            assert (math.isinf(ours) and math.isinf(margin)) or \
-                ours == pytest.approx(margin, rel=1e-8, abs=1e-12)
-    assert matched == len(joint) == len(data)  # the demo's monitor ticked on every message
-    for m in geom:
-        k = by_stamp.get(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
-        if k is None:
-            continue
-        for name, margin, d in zip(m.name, m.position, m.velocity):
-            assert data[k, col[f"dlambda/{name}"]] == pytest.approx(d, rel=1e-8, abs=1e-12)
-            ours = data[k, col[f"margin/{name}"]]
-            assert (math.isinf(ours) and math.isinf(margin)) or \
-                ours == pytest.approx(margin, rel=1e-8, abs=1e-12)
+    rows = match_margin_messages(joint, data, col, by_stamp, rel=1e-8)
+    assert len(rows) == len(joint) == len(data)  # the demo's monitor ticked on every message
+    assert len(match_margin_messages(geom, data, col, by_stamp, rel=1e-8)) == len(geom)
     assert len(lam) == len(joint)  # Float64 has no stamp: same order as joint_margins
     np.testing.assert_allclose(data[rows, col["lambda_min"]], lam, rtol=1e-8, atol=1e-12)
 
