@@ -7,24 +7,16 @@ import sys
 import time
 
 import numpy as np
-import yaml
 
 from singularity_monitor import resources
-from singularity_monitor.tracer import Lissajous, QpSettings, Tracer, tip_position
+from singularity_monitor.tracer import default_tracer
 from singularity_monitor.urdf import load_urdf
 
 
 def main() -> int:
     d = resources.pr2_defaults()
     chain = load_urdf(resources.pr2_urdf()).chain(d["base_link"], d["tip_link"])
-    with open(resources.config_file("tracer.yaml"), encoding="utf-8") as handle:
-        p = yaml.safe_load(handle)["/**"]["ros__parameters"]
-    q0 = np.array(p["start_positions"], dtype=float)
-    curve = Lissajous((0, 0, 0), p["amplitude"], p["omega"], p["harmonics"],
-                      p["phase"]).through(tip_position(chain, q0))
-    settings = QpSettings(gain=p["gain"], dt=1.0 / p["rate"], slack_weight=p["slack_weight"],
-                          posture_weight=p["posture_weight"], posture_gain=p["posture_gain"])
-    tracer = Tracer(chain, curve, q0, settings)
+    tracer = default_tracer(chain)
     tracer.run(20)  # compile / warm up
     tracer.reset()
     steps = tracer.steps_per_period()
@@ -37,7 +29,7 @@ def main() -> int:
         sol = tracer.qp.solve(theta, jac, rhs, tracer.rest)
         qp_us.append((time.perf_counter() - t0) * 1e6)
         iters.append(sol.iterations)
-        tracer.theta = np.clip(theta + sol.qdot * settings.dt, chain.lower, chain.upper)
+        tracer.theta = np.clip(theta + sol.qdot * tracer.settings.dt, chain.lower, chain.upper)
         tracer.steps += 1
     # Pass 2: the whole control step, from the start again.
     tracer.reset()

@@ -36,6 +36,12 @@ def pr2_defaults() -> dict:
         return yaml.safe_load(handle)
 
 
+def tracer_defaults() -> dict:
+    """The tracer's ros__parameters from config/tracer.yaml (the one place they are written)."""
+    with open(config_file("tracer.yaml"), encoding="utf-8") as handle:
+        return dict(yaml.safe_load(handle)["/**"]["ros__parameters"])
+
+
 def reference_bag() -> Path:
     """The small recorded bag the offline tests and `validate` use by default."""
     return share_dir() / "bags" / "reference"

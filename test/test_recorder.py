@@ -7,7 +7,6 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 import time  # noqa: E402
 
-import pytest  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -22,17 +21,6 @@ from singularity_monitor.nodes.recorder import Recorder  # noqa: E402
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 JOINTS = [f"joint_{i}" for i in range(1, 8)]
-
-
-@pytest.fixture
-def ctx():
-    c = rclpy.Context()
-    rclpy.init(context=c)
-    try:
-        yield c
-    finally:
-        if c.ok():
-            rclpy.shutdown(context=c)
 
 
 def assert_same_cdr(received: bytes, sent_msg, msg_type: str):
@@ -67,10 +55,10 @@ def js(i):
     return m
 
 
-def test_records_joint_states_and_latched_description(ctx, tmp_path):
-    ex = SingleThreadedExecutor(context=ctx)
-    pub_node = rclpy.create_node("pub", context=ctx)
-    rec_node = rclpy.create_node("recorder", context=ctx)
+def test_records_joint_states_and_latched_description(ros_context, tmp_path):
+    ex = SingleThreadedExecutor(context=ros_context)
+    pub_node = rclpy.create_node("pub", context=ros_context)
+    rec_node = rclpy.create_node("recorder", context=ros_context)
     ex.add_node(pub_node)
     ex.add_node(rec_node)
     try:
@@ -132,9 +120,9 @@ def test_records_joint_states_and_latched_description(ctx, tmp_path):
     assert BagReader(tmp_path / "rec").report.truncated is False
 
 
-def test_known_type_subscribes_before_publisher(ctx, tmp_path):
-    ex = SingleThreadedExecutor(context=ctx)
-    node = rclpy.create_node("rec2", context=ctx)
+def test_known_type_subscribes_before_publisher(ros_context, tmp_path):
+    ex = SingleThreadedExecutor(context=ros_context)
+    node = rclpy.create_node("rec2", context=ros_context)
     ex.add_node(node)
     try:
         with BagWriter(tmp_path / "b") as writer:

@@ -12,7 +12,8 @@ from scipy.optimize import lsq_linear, minimize
 
 from conftest import REPO
 from robots import PinArm, pr2_arm_text
-from singularity_monitor.tracer import Lissajous, QpSettings, Tracer, TracerError, tip_position
+from singularity_monitor.tracer import (Lissajous, QpSettings, Tracer, TracerError, default_tracer,
+                                        tip_position)
 
 # Bounds stated in docs/tracer.md (measured: 0.10 mm RMS, 0.14 mm max).
 RMS_BOUND = 0.5e-3
@@ -41,13 +42,7 @@ def urdf_limits(names):
 
 @pytest.fixture(scope="module")
 def setup(pr2_chain):
-    p = _defaults()
-    q0 = np.array(p["start_positions"], dtype=float)
-    curve = Lissajous((0, 0, 0), p["amplitude"], p["omega"], p["harmonics"],
-                      p["phase"]).through(tip_position(pr2_chain, q0))
-    settings = QpSettings(gain=p["gain"], dt=1.0 / p["rate"], slack_weight=p["slack_weight"],
-                          posture_weight=p["posture_weight"], posture_gain=p["posture_gain"])
-    tracer = Tracer(pr2_chain, curve, q0, settings)
+    tracer = default_tracer(pr2_chain)
     trace = tracer.run(tracer.steps_per_period())
     pin = PinArm(pr2_arm_text(), pr2_chain.base_link, pr2_chain.tip_link, pr2_chain.names)
     return tracer, trace, pin

@@ -23,7 +23,6 @@ import time
 from typing import Any, Optional
 
 import numpy as np
-import yaml
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -53,8 +52,7 @@ JOINT_STATES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 
 def default_parameters() -> dict[str, Any]:
     """The ros__parameters of config/tracer.yaml."""
-    with open(resources.config_file("tracer.yaml"), encoding="utf-8") as handle:
-        return dict(yaml.safe_load(handle)["/**"]["ros__parameters"])
+    return resources.tracer_defaults()
 
 
 def _number(name: str, value: Any, lo: float = -math.inf, hi: float = math.inf,
