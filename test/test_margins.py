@@ -322,6 +322,8 @@ def test_length_scale_one_changes_nothing():
         np.testing.assert_array_equal(a[name], b[name])
 
 
+# the overflowing square is the point of the last case; numpy says so once
+@pytest.mark.filterwarnings("ignore:overflow encountered in dot:RuntimeWarning")
 def test_non_finite_positions_are_refused_and_huge_finite_ones_are_not(pr2_chain):
     """The per-tick checks are a sum of squares (finite only when every value is): NaN and
     inf are refused with the reason; a huge but finite position (its square overflows) is
