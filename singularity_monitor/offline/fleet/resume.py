@@ -6,8 +6,10 @@ Each bag's outputs are its part files under ``margins/bag=<id>/`` and ``bags/<id
 (:func:`config_hash`), the part files and the bag's summary row. A bag is skipped when its
 manifest exists with the same fingerprint and configuration and every file it names is
 there; anything else (no manifest: the run was interrupted before the bag finished; another
-fingerprint: the bag changed; another configuration) recomputes it. Bags that could not be read
-have no manifest and are tried again on every run.
+fingerprint: the bag changed; another configuration) recomputes it, after removing the earlier
+output, manifest first (:func:`~.tasks.plan_bag`): a part file is only ever overwritten once no
+manifest names it. Bags that could not be read have no manifest and are tried again on every
+run.
 """
 from __future__ import annotations
 

@@ -88,7 +88,8 @@ def run_fleet(patterns: Sequence[str], out, options: FleetOptions, client,
         except Exception as exc:  # noqa: BLE001 - a worker lost, a bug: that bag's row
             rows[url], status[url] = error_row(url, bag_id(url), one_line(exc)), "failed"
             continue
-        if plan.error is not None:  # (an earlier output, if any, stays: the error may pass)
+        if plan.error is not None:  # (an earlier output stays only when the bag could not
+            # be fingerprinted: the error may pass; plan_bag removed any other)
             rows[url], status[url] = error_row(url, plan.bag_id, plan.error), "failed"
         elif plan.manifest is not None:
             rows[url], status[url] = plan.manifest["row"], "skipped"

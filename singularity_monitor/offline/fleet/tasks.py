@@ -118,9 +118,14 @@ def plan_bag(url: str, out: str, options: FleetOptions) -> Plan:
     bag = None
     try:
         plan.fingerprint = fingerprint(url)
-        plan.manifest = read_current(Layout(out), plan.bag_id, plan.fingerprint, plan.config)
+        layout = Layout(out)
+        plan.manifest = read_current(layout, plan.bag_id, plan.fingerprint, plan.config)
         if plan.manifest is not None:
             return plan
+        # not current: the earlier output no longer stands. Remove it (manifest first) before
+        # any range overwrites a part file, or a run killed after writing a part would leave
+        # the old manifest naming parts that hold this run's ticks, and be skipped as current
+        forget(layout, plan.bag_id)
         with local_bag(url) as bag:
             _split(plan, bag, options)
     except SingularityMonitorError as exc:
@@ -274,6 +279,8 @@ def finish_bag(plan: Plan, out: str, options: FleetOptions, *results: RangeResul
 
 
 def forget(layout: Layout, bid: str) -> None:
-    """Remove whatever a bag's earlier runs left (its output no longer stands)."""
+    """Remove whatever a bag's earlier runs left (its output no longer stands): the manifest
+    first, so an interruption part-way leaves nothing that reads as current."""
+    layout.manifest(bid).unlink(missing_ok=True)
     shutil.rmtree(layout.part_dir(bid), ignore_errors=True)
     shutil.rmtree(layout.bag_dir(bid), ignore_errors=True)
