@@ -120,11 +120,21 @@ def test_undecodable_messages_warn_with_the_reason(state, label, raw):
 # -- 9: bounded, escaped text --------------------------------------------------------------
 
 def test_statuses_stay_short_whatever_the_names(state):
-    """Before: 100 messages with 2,000 duplicated names made one status 567,164 characters."""
-    for k in range(100):  # 1,000 names, each twice, different in every message
-        names = [f"d{k}_{i}" for i in range(1000)] * 2
-        state.on_raw_joint_state(_msg(names, [0.0] * len(names)), 0.0)
+    """Before: 100 messages with 1,000 duplicated names made one status 567,164 characters.
+    Each message has a chain joint (else it is skipped unread) and stays within MAX_NAMES
+    (else it is refused before a name is read), so the duplicate-names reason is built."""
+    from singularity_monitor.data.joint_state_cdr import MAX_NAMES
+
+    for k in range(100):  # a chain joint, 500 names each twice, different in every message
+        names = [PR2[0]] + [f"d{k}_{i}" for i in range(500)] * 2
+        assert len(names) <= MAX_NAMES
+        assert state.on_raw_joint_state(_msg(names, [0.0] * len(names)), 0.0) is None
+        assert state.rejected.startswith("duplicate joint name(s)")
+        assert len(state.rejected) < 400
     statuses = state.take_statuses(now=0.5)
+    inputs = next(s for s in statuses if s.name.endswith(": inputs"))
+    assert "joint_states rejected: duplicate joint name(s) d0_0" in inputs.message
+    assert "more rejected for other reasons" in inputs.message
     assert all(len(s.message) < 4000 for s in statuses)
     assert all(sum(len(k) + len(v) for k, v in s.values) < 20000 for s in statuses)
 
@@ -139,6 +149,25 @@ def test_control_characters_never_reach_a_status(state):
     assert "\\n" in state.rejected and "\\x1b" in state.rejected
 
 
+def test_a_robot_name_with_control_characters_reaches_no_status_raw():
+    """Before: only the inputs status cleaned hardware_id; the other four carried the URDF's
+    robot name as is (a newline faking a log line, a C1 CSI colouring a terminal)."""
+    import re
+
+    urdf = re.sub(r'<robot name="[^"]*"', '<robot name="pr2&#10;[ERROR] fake&#x9b;31m"',
+                  resources.pr2_urdf().read_text(), count=1)
+    s = MonitorState(MonitorConfig(base_link=BASE, tip_link=TIP, exact_rate=0.0))
+    assert s.set_robot_description(urdf) is None
+    assert s.on_raw_joint_state(_msg(PR2, Q_OK), 0.0) is not None
+    statuses = s.take_statuses(now=0.5)
+    assert len(statuses) == 5
+    for st in statuses:
+        assert st.hardware_id == "pr2\\n[ERROR] fake\\x9b31m", st.name
+    assert "\n" not in (s.config_document() or "")  # JSON escapes it: the exact name is kept
+    assert s.set_robot_description("<robot") is not None  # the kept model's name, clean
+    assert "\n" not in s.model_error and "\x9b" not in s.model_error
+
+
 # -- 10: loss and lag are counted ----------------------------------------------------------
 
 def test_sequence_gaps_of_the_one_publisher_count_as_lost(state):
@@ -148,6 +177,41 @@ def test_sequence_gaps_of_the_one_publisher_count_as_lost(state):
     status = _inputs(state)
     assert status.level == D.WARN and status.value("lost") == "6"
     assert "6 joint_states lost" in status.message
+
+
+def test_messages_that_are_no_tick_are_no_gap_in_the_sequence(state):
+    """Before: the sequence number and lag were tracked only for decoded messages with a
+    chain joint, so one publisher alternating arm and gripper messages reported '4
+    joint_states lost' of 10, and an undecodable, a refused or a gripper-only message was
+    counted again as lost (and its lag never seen)."""
+    state.health.publishers = 1
+    for seq in range(1, 11):  # one publisher: arm, gripper, arm, gripper, ...
+        raw = _msg(PR2, Q_OK) if seq % 2 else _msg(["r_gripper_joint"], [0.0])
+        state.on_raw_joint_state(raw, 0.0, seq=seq)
+    status = _inputs(state)
+    assert status.value("lost") == "0" and status.value("no_chain_joint") == "5"
+    assert status.level == D.OK, status.message
+    flood = _msg([f"x{i}" for i in range(2000)], [0.0] * 2000)  # refused before decoding
+    for seq, raw in ((11, _msg(PR2, Q_OK)), (12, b"\x07\x08\x09"), (13, flood),
+                     (14, _msg(["r_gripper_joint"], [0.0])), (15, _msg(PR2, Q_OK))):
+        state.on_raw_joint_state(raw, 0.0, seq=seq, fallback=_decode_with_rclpy,
+                                 lag_s=3.0 if seq == 14 else 0.001)
+    status = _inputs(state)
+    assert status.value("lost") == "0", status.message
+    assert status.value("undecodable") == "1" and status.value("messages") == "5"
+    assert status.value("lag_max_s") == "3.0"
+
+
+def test_the_rejection_reason_is_that_of_the_latest_message(state):
+    """Before: a message without a chain joint (or refused before decoding) left the reason
+    of an earlier rejected message in ``rejected``, and the node logged it again."""
+    state.on_raw_joint_state(_msg(PR2 + [PR2[0]], Q_OK + [0.0]), 0.0)
+    assert state.rejected.startswith("duplicate joint name(s)")
+    assert state.on_raw_joint_state(_msg(["r_gripper_joint"], [0.0]), 0.0) is None
+    assert state.rejected is None
+    state.on_raw_joint_state(_msg(PR2 + [PR2[0]], Q_OK + [0.0]), 0.0)
+    assert state.on_raw_joint_state(_msg(PR2, Q_OK), 0.0) is not None
+    assert state.rejected is None
 
 
 def test_with_several_publishers_gaps_are_not_guessed(state):

@@ -3,6 +3,8 @@
 The node converts each :class:`Status` to a ``diagnostic_msgs/DiagnosticStatus`` and publishes
 them in one ``DiagnosticArray``, following diagnostic_updater's conventions: status name
 ``"<node name>: <task>"``, ``hardware_id`` = the URDF's robot name, key/value pairs of strings.
+The caller passes the robot name already cleaned (:func:`~singularity_monitor.live.text.clean`,
+at most :data:`HARDWARE_ID_MAX` characters): the monitor state does it once per model.
 
 Every number is written with :func:`fmt` (``repr`` of a Python float), so ``float(value)`` gives
 back exactly the float the margins core computed; an unbounded margin is ``"inf"``.
@@ -35,7 +37,8 @@ WARN = 1
 ERROR = 2
 STALE = 3
 
-LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+#: Longest hardware_id (the URDF's robot name, cleaned once by the monitor state).
+HARDWARE_ID_MAX = 120
 
 #: Task names; the full status name is "<node name>: <task>".
 LAMBDA_MIN = "lambda_min"
@@ -258,10 +261,10 @@ def inputs_status(node_name: str, hardware_id: str, *, model_error: str | None,
               ("missing_joints", clean(",".join(missing))),
               ("outside_limits", clean("; ".join(outside_limits)))]
     message = "; ".join(parts) if parts else "URDF and joint_states OK"
-    return Status(level, status_name(node_name, INPUTS), message, clean(hardware_id, 120),
+    return Status(level, status_name(node_name, INPUTS), message, hardware_id,
                   tuple(values))
 
 
-__all__ = ["ERROR", "GEOMETRY_MARGINS", "INPUTS", "JOINT_MARGINS", "LAMBDA_MIN", "LEVEL_NAMES",
+__all__ = ["ERROR", "GEOMETRY_MARGINS", "HARDWARE_ID_MAX", "INPUTS", "JOINT_MARGINS", "LAMBDA_MIN",
            "OK", "STALE", "Status", "WARN", "fmt", "inputs_status", "lambda_min_status",
            "margins_status", "status_name"]

@@ -169,11 +169,12 @@ class MonitorState:
 
     def _keeping(self, reason: str) -> str:
         if self.model is not None:
-            return f"{reason} (still serving the last valid model of {self.robot_name!r})"
+            return f"{reason} (still serving the last valid model of '{self.robot_name}')"
         return reason
 
     def _use(self, model: MarginModel, robot: Robot) -> None:
-        self.robot_name = robot.name
+        # the URDF is outside input: its name reaches every status's hardware_id and the logs
+        self.robot_name = clean(robot.name, D.HARDWARE_ID_MAX)
         self.model_error = None
         self._install(model)
 
@@ -223,15 +224,18 @@ class MonitorState:
         """One serialised joint_states message (CDR bytes): decoded here, then
         :meth:`on_joint_state`. Bytes this decoder cannot read (e.g. big-endian CDR) go to
         ``fallback(raw) -> (names, positions)`` if given (the node passes rclpy's
-        deserializer); what neither can read is counted as undecodable, with the reason."""
+        deserializer); what neither can read is counted as undecodable, with the reason.
+
+        Every message counts before it is decoded: its sequence number and lag (a message
+        of another publisher's joints, refused or undecodable is no gap in the sequence) and
+        ``self.rejected`` is reset (no reason of an earlier message is left there)."""
+        self._arrived(lag_s, seq)
         try:
             _stamp, names, positions = CDR.decode_joint_state(raw, self._name_cache)
         except CDR.NoWantedName:  # another publisher's joints: skipped without parsing
-            self.health.messages += 1
             self.health.no_chain_joint += 1
             return None
         except CDR.TooManyNames as exc:  # refused in O(1), before a name is read
-            self.health.messages += 1
             self._reject(str(exc))
             return None
         except CDR.DECODE_ERRORS as exc:
@@ -240,14 +244,13 @@ class MonitorState:
                     raise exc
                 names, positions = fallback(raw)
             except Exception as why:  # noqa: BLE001 - whatever the bytes are: counted, not raised
-                self.health.messages += 1
                 self.health.undecodable += 1
                 self._reject(f"undecodable joint_states ({len(raw)} bytes): "
                              f"{one_line(why)}")
                 return None
         if len(self._name_cache) > NAME_LISTS_MAX:  # bounded whatever the publishers send
             self._name_cache = CDR.NameCache(self._name_cache.wanted_names)
-        return self.on_joint_state(names, positions, now, lag_s=lag_s, seq=seq)
+        return self._merge(names, positions, now)
 
     def on_joint_state(self, names: Sequence[str], positions: Sequence[float], now: float, *,
                        lag_s: float | None = None, seq: int | None = None) -> Margins | None:
@@ -259,12 +262,21 @@ class MonitorState:
         ``lag_s``: how long after its receipt the message is processed; ``seq``: the
         publisher's sequence number (gaps are lost messages).
         """
+        self._arrived(lag_s, seq)
+        return self._merge(names, positions, now)
+
+    def _arrived(self, lag_s: float | None, seq: int | None) -> None:
+        """One message, whatever becomes of it: counted, its sequence number and lag."""
         health = self.health
         health.messages += 1
         health.sequence(seq)
         if lag_s is not None:
             health.lag(lag_s)
         self.rejected = None
+
+    def _merge(self, names: Sequence[str], positions: Sequence[float],
+               now: float) -> Margins | None:
+        health = self.health
         merger = self._merger
         if merger is None:
             return None
@@ -303,7 +315,7 @@ class MonitorState:
         u = self.model.settings.uncertainty  # as used: one per joint when given so
         values = dict(self.config.values(), base_link=c.base_link, tip_link=c.tip_link,
                       locations=list(self.model.locations), joint_uncertainty=u.joint)
-        return run_config.document(self.robot_name, values, [f.name for f in self.model.fields])
+        return run_config.document(c.robot_name, values, [f.name for f in self.model.fields])
 
     @property
     def missing_joints(self) -> list[str]:
