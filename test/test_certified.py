@@ -348,12 +348,14 @@ def test_second_derivative_bounds(name, ref, rows):
             assert np.linalg.norm(H) <= N0[e, f] * (1 + 1e-5) + 1e-4, (e, f)
     # the box growth: a point of the box of scale s, with translation errors
     s = 5.0
+    limits = _urdf_prismatic_limits(name) if chain.is_prismatic.any() else {}
     b0, b1, _ = cm.constants.box(cm.weights)
     w = cm.weights
     for q in random_configurations(chain, rng, 2):
         d = rng.uniform(-1, 1, E) * s * w
         qq = q + d[:n]
-        if np.any(np.abs(qq[chain.is_prismatic]) > cm.constants.reach[:n][chain.is_prismatic]):
+        # the box constants hold within the limits (metres, from the URDF)
+        if any(abs(qq[c]) > lim for c, lim in limits.items()):
             continue
         act = np.flatnonzero(w > 0)
         sub = rng.choice(act, 14, replace=False)
@@ -691,3 +693,82 @@ def test_certificates_hold_with_a_length_scale(name, ref):
                 d1[0, e] = sign * v
                 assert lam_scaled(q[None], d1)[0] == pytest.approx(lam0, abs=1e-8 * max(1, lam0))
     assert total > 1000
+
+
+def _lam_scaled(name, ref, rows, q, d, scale):
+    """The independent lambda_min of J with its linear rows divided by ``scale`` (the model's
+    length_scale), at q + joint errors, with the virtual errors in metres and radians."""
+    chain, ia = arm(name)
+    n = chain.n
+    q = np.broadcast_to(q, (len(d), n))
+    J = ia.jacobian(q + d[:, :n], d[:, n:], ref).copy()
+    J[:, :3, :] /= scale
+    J = J[:, ROWS_INDEX[rows], :]
+    return np.linalg.eigvalsh(J @ np.swapaxes(J, 1, 2))[:, 0]
+
+
+ROWS_INDEX = {"full": [0, 1, 2, 3, 4, 5], "translation": [0, 1, 2], "rotation": [3, 4, 5]}
+
+
+def _urdf_prismatic_limits(name) -> dict[int, float]:
+    """max |limit| of every prismatic joint, read from the URDF text (chain column -> metres)."""
+    text, base, tip = arm_case(name)
+    chain, ia = arm(name)
+    joints = {j.get("name"): j for j in ET.fromstring(text).findall("joint")}
+    out = {}
+    for c, nm in enumerate(ia.joint_names):
+        j = joints[nm]
+        if j.get("type") == "prismatic":
+            lim = j.find("limit")
+            out[c] = max(abs(float(lim.get("lower"))), abs(float(lim.get("upper"))))
+    assert out, "the case needs a prismatic joint"
+    return out
+
+
+@pytest.mark.parametrize("scale", [0.4, 2.5])
+def test_prismatic_limits_with_a_length_scale(scale):
+    """The box constants assume every prismatic joint within its limits, in metres whatever
+    the length_scale (review: with L = 0.4 a joint at 2.4x its limit still got a box, with
+    L = 2.5 positions inside the limits got NaN). Inside the limits: a box, which holds against
+    the independent lambda_min of the scaled J; beyond them: NaN with the limits reason."""
+    from singularity_monitor.core.certified import CertifiedModel, Uncertainty
+    from singularity_monitor.core.margins import MarginModel, MarginSettings
+
+    name, ref, rows = "generated", "end_effector", "full"
+    chain, _ = arm(name)
+    limits = _urdf_prismatic_limits(name)
+    rng = _rng("prismatic-scale", scale)
+    qs = random_configurations(chain, rng, 600)
+    lam = MarginModel(chain, MarginSettings(lambda_0=0.0, reference=ref, rows=rows,
+                                            locations=(), length_scale=scale)
+                      ).evaluate_batch(qs).lambda_min
+    lam0 = float(np.quantile(lam, 0.3))
+    unc = Uncertainty(joint=0.004, translation=0.004, rotation=0.004)
+    cm = CertifiedModel(MarginModel(chain, MarginSettings(lambda_0=lam0, reference=ref,
+                                                          rows=rows, length_scale=scale)), unc)
+    near = qs[(lam > 1.02 * lam0) & (lam < 3.0 * lam0)][:4]
+    assert len(near) >= 3
+    inside = beyond = 0
+    for q0 in near:
+        for c, lim in limits.items():
+            for frac in (0.5, 0.97, -0.97, 1.5, 2.4, -2.4):
+                q = q0.copy()
+                q[c] = frac * lim
+                if _lam_scaled(name, ref, rows, q, np.zeros((1, cm.size)), scale)[0] <= lam0:
+                    continue
+                res = cm.evaluate(q, exact=False, witness=False)
+                out = any(abs(q[k]) > limits[k] for k in limits)
+                if out:
+                    beyond += 1
+                    assert math.isnan(res.box_scale) and "limits" in res.box_reason, (c, frac)
+                    continue
+                inside += 1
+                assert res.box_reason is None and res.box_scale >= 0, (c, frac)
+                s = res.box_scale
+                if math.isfinite(s) and s > 0:
+                    signs = -np.sign(res.dlambda)
+                    signs[signs == 0] = 1.0
+                    d = box_samples(s * cm.weights, cm.n, signs, rng, 64, 64, 32)
+                    got = _lam_scaled(name, ref, rows, q, d, scale)
+                    assert (got < lam0).sum() == 0, f"min {got.min():.6g} < {lam0:.6g}"
+    assert inside >= 6 and beyond >= 6

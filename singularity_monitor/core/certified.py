@@ -287,7 +287,9 @@ class CertifiedModel:
                              + " has no position limits" for e in range(table.size))
         self.b0, self.b1, self.box_reason = self.constants.box(self._w)
         self._box_static = CK.BOX_OK if self.box_reason is None else CK.BOX_NO_CONSTANTS
-        self._reach = np.where(chain.is_prismatic, self.constants.reach[:n], np.inf)
+        # positions are compared with the limits in metres (a prismatic joint's position is
+        # never scaled by length_scale; constants.reach is a length in the scaled unit)
+        self._reach = np.where(chain.is_prismatic, self.constants.limit[:n], np.inf)
         self._range_trans = float(self.uncertainty.translation_range)
         self._exact: ExactSolver | None = None
         self._aug: tuple[tuple, np.ndarray, np.ndarray] | None = None

@@ -799,7 +799,9 @@ def _spectrum(lam: np.ndarray, lam0: float, spec: np.ndarray, inv: np.ndarray) -
 def pack_certified(weights: np.ndarray, cannot: np.ndarray, b0: float, b1: float,
                    box_static: int, reach: np.ndarray) -> np.ndarray:
     """The ``cert`` argument of :func:`tick_kernel`:
-    [b0, b1, box status, weights (E), cannot (E, 1.0 = cannot change J), reach (n)]."""
+    [b0, b1, box status, weights (E), cannot (E, 1.0 = cannot change J), limit (n)]: limit
+    is max |position| of each prismatic joint in metres, the unit of q (ChainConstants.limit,
+    not the scaled ChainConstants.reach), inf for other joints."""
     return np.ascontiguousarray(np.concatenate([
         [float(b0), float(b1), float(box_static)], np.asarray(weights, dtype=float),
         np.asarray(cannot, dtype=float), np.asarray(reach, dtype=float)]))
@@ -821,8 +823,9 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
     cert: the static certified inputs packed by :func:`pack_certified` (one array: fewer
     arguments to dispatch per tick): the box weights w (E,), which elements provably cannot
     change J (radius inf outside the region), b0, b1 with w^T N(s) w <= b0 + s b1
-    (constants.py), the box status (BOX_OK or BOX_NO_CONSTANTS) and the reach (max |position|)
-    of every prismatic joint that the box constants assume (inf for other joints).
+    (constants.py), the box status (BOX_OK or BOX_NO_CONSTANTS) and the limit (max |position|
+    in metres, like q) of every prismatic joint that the box constants assume (inf for other
+    joints).
     Outputs: radius (E,) certified radii (0 inside the region); lamprime (E,) lambda'_e with x_1
     (the witness corner's signs; pass an empty array to skip it); box = [scale, scale_C,
     scale_D', status].

@@ -129,7 +129,9 @@ class ChainConstants:
     w: np.ndarray          # (E,) ||omega|| (1 for rotations, 0 for translations)
     lam_base: np.ndarray   # (E,)
     lam_tip: np.ndarray    # (E,)
-    reach: np.ndarray      # (E,) max |position| of a prismatic joint (inf: no limits), else 0
+    #: (E,) the farthest a prismatic joint's axis travels within its limits, as a length of
+    #: the chain's (possibly scaled) unit: max |position| x ||nu|| (inf: no limits), else 0
+    reach: np.ndarray
     N0: np.ndarray         # (E, E)
     K: np.ndarray          # (E,)
     cannot_change: np.ndarray  # (E,) bool: K_e == 0, the element provably cannot change J
@@ -137,6 +139,10 @@ class ChainConstants:
     _segments: tuple = ()   # (link offsets (n,), tip offset) for the walk
     #: (E,) ||nu|| of a translation element's twist (1, except a scaled chain's prismatic joints)
     tnorm: np.ndarray = field(default_factory=lambda: np.ones(0))
+    #: (E,) max |position| of a prismatic joint in its own unit (metres, whatever the chain's
+    #: length scale: joint positions are never scaled; inf: no limits), else 0. The box
+    #: constants hold only while |q_c| <= limit_c (compare positions with this, not reach).
+    limit: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def box(self, weights: np.ndarray) -> tuple[float, float, str | None]:
         """(b0, b1, reason): w^T N(s) w <= b0 + s b1 for the box |delta_e| <= s w_e.
@@ -256,12 +262,13 @@ def chain_constants(chain, locations: Sequence[str], reference: str, rows: str
     segments = (np.linalg.norm(np.diff(origins, axis=0), axis=1),  # ||t_m||, fixed joints folded
                 float(np.linalg.norm(chain.tip[:3, 3] - origins[-1])))
     reach = np.zeros(table.size)
+    limit = np.zeros(table.size)
     unlimited = []
     for c in range(n):
         info = chain.joints[c]
         if info.type == "prismatic":
-            reach[c] = max(abs(info.lower), abs(info.upper)) * float(
-                np.linalg.norm(chain.twists[c, :3]))
+            limit[c] = max(abs(info.lower), abs(info.upper))
+            reach[c] = limit[c] * float(np.linalg.norm(chain.twists[c, :3]))
             if not math.isfinite(reach[c]):
                 unlimited.append(info.name)
     lam_base, lam_tip = _walk(table, reach, segments)
@@ -276,4 +283,4 @@ def chain_constants(chain, locations: Sequence[str], reference: str, rows: str
     return ChainConstants(elements=table, reference=reference, rows=rows, w=w,
                           lam_base=lam_base, lam_tip=lam_tip, reach=reach, N0=N0, K=K,
                           cannot_change=K == 0.0, unlimited=tuple(unlimited),
-                          _segments=segments, tnorm=tnorm)
+                          _segments=segments, tnorm=tnorm, limit=limit)
