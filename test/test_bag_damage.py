@@ -5,7 +5,8 @@
   stderr) and ``--strict`` exits 1; the ticks read are exactly the messages the ``mcap``
   library reads from the intact chunks, each with the undamaged bag's numbers;
 * metadata.yaml is untrusted: paths must stay in the bag directory, counts are checked
-  against the MCAP summary, aliases/anchors and oversize files are refused;
+  against the MCAP summary (a .db3 bag's against its rows), aliases/anchors and oversize
+  files are refused;
 * special files (FIFO, /dev/zero) are refused without blocking;
 * a rosbag2 SQLite3 (.db3) bag replays like its MCAP original;
 
@@ -217,6 +218,26 @@ def test_inflated_metadata_counts_are_checked_against_the_data(tmp_path, capsys)
     assert s["read"]["joint_states_expected"] == 1200
     assert s["read"]["joint_states_missing"] == 0
     assert any("metadata.yaml's message counts disagree" in n for n in s["notes"])
+
+
+def test_inflated_metadata_counts_of_a_db3_bag_are_checked_against_its_rows(tmp_path, capsys):
+    # Before: a .db3 bag's counts were metadata.yaml's (rosbags' Reader copies them), taken
+    # as checked: joint_states_expected 1200000, joint_states_missing 1198800, no note.
+    db3 = tmp_path / "inflated_db3"
+    write_db3(db3)
+    meta = db3 / "metadata.yaml"
+    info = yaml.safe_load(meta.read_text())
+    for t in info["rosbag2_bagfile_information"]["topics_with_message_count"]:
+        t["message_count"] *= 1000
+    meta.write_text(yaml.safe_dump(info))
+    code, _, err = run(capsys, "replay", db3, "--out", tmp_path / "o", "--no-plots", "--strict")
+    assert code == 0, err
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["ticks"] == 1200
+    assert s["read"]["joint_states_expected"] == 1200
+    assert s["read"]["joint_states_missing"] == 0
+    assert any("metadata.yaml's message counts disagree with the SQLite3 messages table" in n
+               for n in s["notes"]), s["notes"]
 
 
 ALIAS_BOMB = "rosbag2_bagfile_information:\n  a0: &a0 [x, x, x, x, x, x, x, x, x, x]\n" + "".join(

@@ -91,6 +91,7 @@ class BagStorage(Protocol):
     """What BagReader needs from a storage format (MCAP here, SQLite3 in :mod:`.sqlite`)."""
 
     files: list
+    counts_from: str  # what expected_counts() counts, as a note names it
 
     def topics(self) -> dict[str, str]: ...
 
@@ -476,6 +477,8 @@ class MessageBatch:
 class McapStorage:
     """The MCAP files of a bag (a directory's, or one file), read by :class:`_Scan`."""
 
+    counts_from = "MCAP summary"
+
     def __init__(self, files: list[Path]):
         self.files = files
         self.notes: list[str] = []
@@ -746,8 +749,9 @@ class BagReader:
         return dict(self._topics)
 
     def expected_counts(self) -> tuple[dict[str, int] | None, str]:
-        """(messages per topic the bag says it holds, where that comes from): the MCAP
-        summaries' statistics when every file has one (CRC-checked), else metadata.yaml's
+        """(messages per topic the bag says it holds, where that comes from): "summary" for
+        counts checked against the data (the MCAP summaries' statistics when every file has
+        one, CRC-checked; a SQLite3 bag's messages rows, counted), else metadata.yaml's
         counts (an unchecked claim), else (None, "")."""
         stats = self.storage.expected_counts()
         if stats is not None:
@@ -763,7 +767,8 @@ class BagReader:
         return get() if get is not None else {}
 
     def metadata_notes(self) -> list[str]:
-        """Where metadata.yaml's message counts disagree with the MCAP summaries'."""
+        """Where metadata.yaml's message counts disagree with the storage's own (the MCAP
+        summaries' statistics, the SQLite3 messages table's rows)."""
         stats = self.storage.expected_counts()
         if stats is None or self.metadata is None:
             return []
@@ -771,7 +776,7 @@ class BagReader:
                if n != stats.get(t, 0)]
         if not bad:
             return []
-        return [f"metadata.yaml's message counts disagree with the MCAP summary: "
+        return [f"metadata.yaml's message counts disagree with the {self.storage.counts_from}: "
                 f"{'; '.join(bad[:4])}{'; ...' if len(bad) > 4 else ''}; metadata.yaml ignored"]
 
     def messages(self, topics=None) -> Iterator[tuple[str, str, int, bytes]]:

@@ -28,6 +28,8 @@ BATCH = 4096
 class Db3Storage:
     """The ``.db3`` files of a bag, read with rosbags (module doc)."""
 
+    counts_from = "SQLite3 messages table"
+
     def __init__(self, path: Path, files: list[Path]):
         self.path = Path(path)
         self.files = files
@@ -51,6 +53,7 @@ class Db3Storage:
         self._reader.open()
         self._connections = list(self._reader.connections)
         self._schemas: dict[str, Schema | None] = {}
+        self._counts: dict[str, int] | None = None
 
     def _schema(self, conn) -> Schema | None:
         """The connection's ros2msg definition as an MCAP Schema (the bag's own, else the
@@ -74,10 +77,18 @@ class Db3Storage:
         return {c.topic: c.msgtype for c in self._connections}
 
     def expected_counts(self) -> dict[str, int] | None:
-        out: dict[str, int] = {}
-        for c in self._connections:
-            out[c.topic] = out.get(c.topic, 0) + int(c.msgcount)
-        return out
+        """Messages per topic: ``COUNT(*)`` of each file's messages table, per topic. (A bag
+        directory's rosbags Reader takes its connections' counts from metadata.yaml, an
+        unchecked claim; the per-file storages it opened count the rows.)"""
+        if self._counts is None:
+            top = getattr(self._reader, "storage", self._reader)  # a Reader wraps its storage
+            storages = getattr(top, "storages", None)  # a directory's: one per file
+            out: dict[str, int] = {}
+            for st in (storages if storages is not None else [top]):
+                for c in st.connections:
+                    out[c.topic] = out.get(c.topic, 0) + int(c.msgcount)
+            self._counts = out
+        return self._counts
 
     def batches(self, wanted: set | None, report: ReadReport) -> Iterator[MessageBatch]:
         conns = [c for c in self._connections if wanted is None or c.topic in wanted]
