@@ -128,10 +128,18 @@ def test_certified_radii_and_boxes_hold(name, ref, rows):
     cm, lam0, qs = case(name, ref, rows)
     assert len(qs) >= 4, "not enough configurations near the region"
     rng = _rng("mc", name, ref, rows)
-    total, boxes = 0, 0
+    total, boxes, compared = 0, 0, 0
     for q in qs:
-        res = cm.evaluate(q, exact=False)
+        res = cm.evaluate(q, exact=True)
         assert not res.singular and np.all(res.certified >= 0)
+        # a certified radius never exceeds the exact margin (CERTIFIED.md §1-2): where the
+        # exact margin is finite the radius is at most it (an inf radius there is wrong too)
+        ex = res.exact.value
+        fin = np.isfinite(ex)
+        compared += int(fin.sum())
+        assert np.all(res.certified[fin] <= ex[fin] + 1e-9), \
+            [(cm.names[e], res.certified[e], ex[e]) for e in np.flatnonzero(
+                fin & (res.certified > ex + 1e-9))]
         d = _mc_samples(res, cm, rng)
         bad, lam = _violations(name, ref, rows, q, d, lam0)
         assert bad == 0, f"{bad} of {len(d)} samples inside a certificate enter the region " \
@@ -142,7 +150,7 @@ def test_certified_radii_and_boxes_hold(name, ref, rows):
             w = np.concatenate([res.witness.joints, res.witness.virtual_joints])
             assert np.all(np.abs(w) <= cm.weights * (1 + 1e-12))
             assert _violations(name, ref, rows, q, w[None], lam0)[0] == 1
-    assert boxes >= 1 and total >= MIN_SAMPLES_PER_CASE
+    assert boxes >= 1 and total >= MIN_SAMPLES_PER_CASE and compared >= len(qs)
     _TALLY["samples"] += total
     _TALLY["cases"] += 1
 
