@@ -43,7 +43,7 @@ def test_record_until_a_signal_keeps_every_message(ros_context, tmp_path, sig):
     ex.add_node(node)
     latched = node.create_publisher(String, "robot_description", Q.ROBOT_DESCRIPTION_QOS)
     latched.publish(String(data=resources.pr2_urdf().read_text()))
-    js = node.create_publisher(JointState, "joint_states", 100)
+    js = node.create_publisher(JointState, "joint_states", 1000)  # keeps all 300 until acked
     cfg = node.create_publisher(String, "/singularity_monitor/config", Q.ROBOT_DESCRIPTION_QOS)
     cfg.publish(String(data='{"singularity_monitor": 1}'))
     try:
@@ -55,11 +55,11 @@ def test_record_until_a_signal_keeps_every_message(ros_context, tmp_path, sig):
             ex.spin_once(timeout_sec=0.05)
         msg = JointState()
         msg.name = ["a", "b"]
-        for k in range(300):
+        for k in range(300):  # a burst: most of it is still queued when the signal arrives
             msg.header.stamp.sec, msg.position = k, [float(k), 0.5]
             js.publish(msg)
-            ex.spin_once(timeout_sec=0.001)
-        time.sleep(1.0)  # let the last messages reach the recorder
+        # at once: what is still queued or in flight at the signal must be taken (before,
+        # the recorder closed the bag without it and a 1 s sleep here hid that)
         proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=30)
     finally:
@@ -69,10 +69,17 @@ def test_record_until_a_signal_keeps_every_message(ros_context, tmp_path, sig):
         node.destroy_node()
     assert proc.returncode == 0, stderr
     assert "Traceback" not in stderr and "recorded" in stdout
-    counts = {}
+    from rosbags.typesys import Stores, get_typestore
+
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    counts: dict[str, int] = {}
+    last_stamp = None
     with Reader(out) as reader:
-        for conn, _t, _raw in reader.messages():
+        for conn, _t, raw in reader.messages():
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == "/joint_states":
+                last_stamp = typestore.deserialize_cdr(raw, conn.msgtype).header.stamp.sec
+    assert last_stamp == 299, "the last message published before the signal is not in the bag"
     assert counts == {"/joint_states": 300, "/robot_description": 1,
                       "/singularity_monitor/config": 1}
     with open(next(out.glob("*.mcap")), "rb") as f:

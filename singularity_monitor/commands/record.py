@@ -27,6 +27,10 @@ DEFAULT_TOPICS = ("joint_states", "robot_description", "/diagnostics",
                   f"{MONITOR}/geometry_margins", f"{MONITOR}/scalars", f"{MONITOR}/config")
 
 
+#: longest wait, at a stop, for the messages queued or in flight
+DRAIN_S = 1.0
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("topics", nargs="*", metavar="TOPIC",
                         help="topics to record (default: " + ", ".join(DEFAULT_TOPICS) + ")")
@@ -64,17 +68,23 @@ def run(args: argparse.Namespace) -> int:
             end = None if args.duration is None else time.monotonic() + args.duration
             spin.spin_while(executor, context, stop, lambda: (
                 end is None or time.monotonic() < end) and recorder.status["state"] == "recording")
-            status = recorder.status
-            recorder.close()
-            counts = recorder.counts
-            waiting = f" (waiting for a publisher: {', '.join(recorder.pending)})" \
-                if recorder.pending else ""
-            print(f"recorded {sum(counts.values())} messages on {len(counts)} topics into "
-                  f"{args.out}{waiting}")
-            if status["state"] == "failed":
-                raise UsageError(f"recording stopped: {status['error']}")
+            # Take what is queued or in flight at the stop (SIGINT/SIGTERM, --duration) before
+            # closing, as the tracer does: the last messages published were lost before.
+            if recorder.status["state"] == "recording" and not spin.settle(
+                    executor, context, lambda: sum(recorder.counts.values()),
+                    timeout=DRAIN_S):
+                node.get_logger().warning(
+                    f"publishers still sending {DRAIN_S:g} s after the stop: later messages "
+                    "are not in the bag")
         finally:
             if recorder is not None:
-                recorder.close()
+                recorder.close()  # once, whatever happened: the bag is finalised
             spin.destroy_quietly(node)
+        counts = recorder.counts
+        waiting = f" (waiting for a publisher: {', '.join(recorder.pending)})" \
+            if recorder.pending else ""
+        print(f"recorded {sum(counts.values())} messages on {len(counts)} topics into "
+              f"{args.out}{waiting}")
+        if recorder.error:  # a full disk while recording or while finishing the bag
+            raise UsageError(f"recording stopped: {recorder.error}")
     return 0

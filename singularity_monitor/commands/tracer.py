@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import argparse
 
+#: longest wait, at a stop, for the recorder to take what was published
+DRAIN_S = 2.0
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     pass
@@ -36,7 +39,10 @@ def run(args: argparse.Namespace) -> int:
             # Stop publishing, then let the recorder take every message already published
             # (a SIGINT/SIGTERM stop lost the last one before).
             node.stop_publishing()
-            spin.drain(executor, context, node.recorded_all, timeout=2.0)
+            if not spin.drain(executor, context, node.recorded_all, timeout=DRAIN_S):
+                node.get_logger().warning(
+                    f"the recorder did not take every published message within {DRAIN_S:g} s: "
+                    "the bag lacks the last ones")
             if stop.signal:
                 node.get_logger().info(f"{stop.signal}: stopped after {node.tracer.steps} "
                                        f"steps, {node.tracer.unsolved} unsolved QPs")

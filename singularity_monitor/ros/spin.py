@@ -19,7 +19,7 @@ from contextlib import contextmanager
 
 __all__ = ["STOP_SIGNALS", "StopRequest", "check_params_files", "command_session",
            "destroy_quietly", "drain", "init_context", "make_executor", "run_ros_command",
-           "spin_quietly", "spin_while"]
+           "settle", "spin_quietly", "spin_while"]
 
 #: The signals that ask a command to stop.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -106,6 +106,23 @@ def drain(executor, context, done: Callable[[], bool], timeout: float = 2.0) -> 
     except ExternalShutdownException:
         pass
     return done()
+
+
+def settle(executor, context, count: Callable[[], int], quiet_s: float = 0.05,
+           timeout: float = 1.0) -> bool:
+    """Spin until ``count()`` (e.g. messages recorded) has not changed for ``quiet_s`` s:
+    what was queued or in flight at a stop request is taken. False when it still changed
+    after ``timeout`` s (publishers still sending)."""
+    last = [count(), time.monotonic()]
+
+    def quiet() -> bool:
+        n, now = count(), time.monotonic()
+        if n != last[0]:
+            last[:] = [n, now]
+            return False
+        return now - last[1] >= quiet_s
+
+    return drain(executor, context, quiet, timeout)
 
 
 def make_executor(context):
