@@ -52,10 +52,17 @@ class Series:
             self.stride *= 2
 
     def _reduce(self, k: int, t: np.ndarray, values: dict[str, np.ndarray]):
+        """Groups of ``k`` ticks, each one point at its first tick's time; the ticks left over
+        at the end (fewer than ``k``) are one more group, merged by the same rule, so a dip
+        among them is kept (the next add starts a new group)."""
         n = (len(t) // k) * k
-        if n == 0:
+        m = len(t) - n
+        if len(t) == 0:
             return t, values
-        # a partial group at the end keeps its first tick (the next add starts a new group)
-        out = {name: np.concatenate([_merge(self.rules[name], v[:n], k), v[n:][:1]])
-               for name, v in values.items()}
+        out = {}
+        for name, v in values.items():
+            parts = [_merge(self.rules[name], v[:n], k)] if n else []
+            if m:
+                parts.append(_merge(self.rules[name], v[n:], m))
+            out[name] = np.concatenate(parts)
         return np.concatenate([t[:n:k], t[n:][:1]]), out
