@@ -476,6 +476,42 @@ def test_inside_the_region_and_lambda0_zero():
     assert r0.outcome == "certified" and np.all(np.isinf(r0.exact.value))
 
 
+def test_lambda0_zero_is_never_unsafe_on_a_rank_deficient_chain():
+    """lambda_0 = 0: the region {lambda_min < 0} is empty, so the kernel's radii and box are
+    inf. A four-joint chain with six rows has lambda_min = 0 (independent arm), which rounds
+    slightly negative at most configurations; every consumer of the one outcome rule
+    (CertifiedModel.evaluate, evaluate_batch, the schema's box_outcome of MarginModel) must
+    say "certified" there, never "unsafe" with an inf certificate (review: 165 of 200)."""
+    from singularity_monitor.core.certified import OUTCOMES, CertifiedModel, Uncertainty
+    from singularity_monitor.core.margins import MarginModel, MarginSettings
+    from singularity_monitor.core.urdf import load_urdf
+
+    text = _prismatic_urdf(True)
+    chain = load_urdf(text).chain("b", "tip")
+    ia = IndependentArm(text, "b", "tip", ())
+    qs = random_configurations(chain, _rng("rank-deficient"), 200)
+    assert np.all(np.abs(ia.lambda_min(qs, None, "spatial", "full")) < 1e-12)
+    unc = Uncertainty(joint=0.01)
+    mm = MarginModel(chain, MarginSettings(lambda_0=0.0, uncertainty=unc))
+    cm = CertifiedModel(mm, unc)
+    bat = cm.evaluate_batch(qs)
+    assert (bat.lambda_min < 0).sum() > 20  # the case the rule is about does occur
+    assert np.all(np.isinf(bat.box_scale)) and np.all(np.isinf(bat.radius))
+    assert np.all(bat.outcome == OUTCOMES.index("certified"))
+    assert np.all(np.isnan(bat.witness_lambda))
+    schema = mm.evaluate_batch(qs).values["box_outcome"]
+    assert np.all(schema == OUTCOMES.index("certified"))
+    for q in qs[bat.lambda_min < 0][:10]:
+        res = cm.evaluate(q, exact=False)
+        assert res.outcome == "certified" and res.witness is None
+        assert int(mm.evaluate(q)["box_outcome"]) == OUTCOMES.index("certified")
+    # lambda_0 > 0 on the same chain: inside the region everywhere, unsafe by every consumer
+    pos = MarginModel(chain, MarginSettings(lambda_0=1e-6, uncertainty=unc))
+    assert np.all(CertifiedModel(pos, unc).evaluate_batch(qs[:20]).outcome
+                  == OUTCOMES.index("unsafe"))
+    assert np.all(pos.evaluate_batch(qs[:20]).values["box_outcome"] == OUTCOMES.index("unsafe"))
+
+
 def test_empty_box_and_json_shape():
     from singularity_monitor.core.certified import CertifiedModel, Uncertainty
 

@@ -15,6 +15,8 @@ import math
 import numpy as np
 
 from singularity_monitor.commands.common import add_model_arguments, build_model
+from singularity_monitor.core.certified import OUTCOMES
+from singularity_monitor.core.certified_kernels import NOT_CERTIFIED, UNSAFE
 from singularity_monitor.errors import UsageError
 
 
@@ -85,9 +87,6 @@ def format_table(result) -> str:
     return "\n".join(lines)
 
 
-OUTCOMES = ("certified", "not_certified", "unsafe")
-
-
 def box_of(model, result, q) -> dict:
     """The uncertainty box (CERTIFIED.md §4): the certified scale, the outcome, and a witness
     (a point of the box inside the region, re-evaluated with the real kinematics) when the
@@ -95,11 +94,11 @@ def box_of(model, result, q) -> dict:
     scale = float(result["certified_scale"])
     outcome = int(result["box_outcome"])
     witness = None
-    if outcome == 1 and np.any(model.certifier.weights > 0):
+    if outcome == NOT_CERTIFIED and np.any(model.certifier.weights > 0):
         w = model.witness(q)
         if w is not None:
-            outcome, witness = 2, w.to_dict()
-    elif outcome == 2:  # inside the region: the nominal configuration is the witness
+            outcome, witness = UNSAFE, w.to_dict()
+    elif outcome == UNSAFE:  # inside the region: the nominal configuration is the witness
         witness = {"joints": [0.0] * model.n_joints,
                    "virtual_joints": [0.0] * len(model.virtual_elements),
                    "lambda_min": float(result.lambda_min)}

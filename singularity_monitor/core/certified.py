@@ -74,9 +74,10 @@ if TYPE_CHECKING:  # margins and exact import this module at run time
     from singularity_monitor.core.margins import MarginModel
 
 __all__ = ["BatchCertified", "Certified", "CertifiedModel", "ExactResult", "OUTCOMES",
-           "Uncertainty", "Witness", "EXACT_TOL", "WITNESS_STEPS"]
+           "Uncertainty", "Witness", "EXACT_TOL", "WITNESS_STEPS", "box_outcome"]
 
-#: Outcome names by code (CERTIFIED.md §4).
+#: Outcome names by code (CERTIFIED.md §4): OUTCOMES[box_outcome(...)] - the one list every
+#: consumer (analyze, validate, the monitor's diagnostics) names them from.
 OUTCOMES = ("certified", "not_certified", "unsafe")
 #: Exact margins are polished to this width of the bracket around the first crossing (rad or m).
 EXACT_TOL = 1e-10
@@ -91,6 +92,22 @@ _BOX_REASONS = {
 }
 _EXACT_STATUS = ("found", "not_reached", "inside", "unresolved", "touch")
 _EMPTY = np.empty(0)
+
+
+def box_outcome(lambda_min, lambda_0: float, scale):
+    """The box's outcome code (CERTIFIED.md §4) from lambda_min and the certified scale, for
+    one configuration (0-d result) or many (arrays): CK.UNSAFE where the nominal configuration
+    is inside the region (a point of every box), else CK.CERTIFIED where scale >= 1, else
+    CK.NOT_CERTIFIED (a NaN scale too). The one rule: a witness search (CertifiedModel) can
+    only turn NOT_CERTIFIED into UNSAFE afterwards.
+
+    With lambda_0 <= 0 the region {lambda_min < lambda_0} of a positive semi-definite J J^T is
+    empty, so nothing is inside it: a lambda_min that rounds slightly below 0 (a rank-deficient
+    chain) is not "unsafe", and the kernel's certificate there (scale inf) decides."""
+    if lambda_0 > 0.0:
+        return np.where(lambda_min < lambda_0, CK.UNSAFE,
+                        np.where(scale >= 1.0, CK.CERTIFIED, CK.NOT_CERTIFIED))
+    return np.where(scale >= 1.0, CK.CERTIFIED, CK.NOT_CERTIFIED)
 
 
 def _nonneg(value: float, what: str) -> float:
@@ -358,14 +375,12 @@ class CertifiedModel:
         status = int(box[3])
         scale = float(box[0])
         wit = None
-        if eig[0] < self.lambda_0:
-            outcome = "unsafe"
+        code = int(box_outcome(eig[0], self.lambda_0, scale))
+        outcome = OUTCOMES[code]
+        if code == CK.UNSAFE:
             wit = Witness(np.zeros(m), np.zeros(6 * nl), float(eig[0]))
             # (delta = 0 is a point of every box: the nominal configuration itself)
-        elif scale >= 1.0:
-            outcome = "certified"
-        else:
-            outcome = "not_certified"
+        elif code == CK.NOT_CERTIFIED:
             if witness and np.any(self.weights > 0):
                 wit_delta, lam_w = self.witness(q, lamprime)
                 if lam_w < self.lambda_0:
@@ -439,9 +454,8 @@ class CertifiedModel:
             self._to_physical(radius, dl[:0])
         lam = eig[:, 0].copy()
         scale = box[:, 0].copy()
-        outcome = np.where(lam < self.lambda_0, CK.UNSAFE,
-                           np.where(scale >= 1.0, CK.CERTIFIED, CK.NOT_CERTIFIED)).astype(np.int8)
-        wl = np.where(lam < self.lambda_0, lam, np.nan)
+        outcome = box_outcome(lam, self.lambda_0, scale).astype(np.int8)
+        wl = np.where(outcome == CK.UNSAFE, lam, np.nan)
         wd = np.zeros((N, E)) if keep_witness else None
         todo = np.flatnonzero(outcome == CK.NOT_CERTIFIED)
         if witness and todo.size and np.any(self.weights > 0):

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from singularity_monitor import interrupt
+from singularity_monitor.core.certified import OUTCOMES
 from singularity_monitor.core.elements import VIRTUAL_AXES
 from singularity_monitor.core.exact import RANGE_ROT, RANGE_TRANS, TOL, ExactSolver
 from singularity_monitor.offline.outputs import prepare_out, write_json
@@ -86,9 +87,6 @@ def _above(certified: float, exact: float) -> bool:
     return math.isfinite(exact) and certified > exact * (1 + 1e-9) + TOL
 
 
-_OUTCOMES = ("certified", "not_certified", "unsafe")
-
-
 def _box_summary(model, q: np.ndarray, t: np.ndarray) -> dict:
     """The uncertainty box (CERTIFIED.md §4) at every tick, the witness search included (about
     0.1 ms a tick, fine offline): outcome counts, the smallest certified scale, and the first
@@ -97,7 +95,7 @@ def _box_summary(model, q: np.ndarray, t: np.ndarray) -> dict:
     if cert is None or not np.any(cert.weights > 0):
         return {"stated": False}
     b = cert.evaluate_batch(q, witness=True, keep_witness=True)
-    counts = {name: int((b.outcome == k).sum()) for k, name in enumerate(_OUTCOMES)}
+    counts = {name: int((b.outcome == k).sum()) for k, name in enumerate(OUTCOMES)}
     scale = np.where(np.isnan(b.box_scale), -np.inf, b.box_scale)
     k = int(np.argmin(scale)) if len(scale) else 0
     out = {"stated": True, "outcome_counts": counts, "reason": cert.box_reason,
