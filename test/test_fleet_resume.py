@@ -74,3 +74,80 @@ def test_an_interrupted_other_configuration_is_not_served_as_current(small_bag, 
     # and now it is current
     _, res = run_bag(str(small_bag), out, x)
     assert res["status"] == "skipped"
+
+
+# ---------------------------------------------------------------------------------------------
+# damage between chunks: what a split bag reports must be what single replay reports
+
+IGNORED = ("files", "plot_decimation", "fleet", "uncertainty")  # outputs and inputs
+
+
+def replay_summary(bag: Path, out: Path) -> dict:
+    from singularity_monitor.commands.main import main
+
+    assert main(["replay", str(bag), "--out", str(out), "--no-plots"]) == 0
+    return json.loads((out / "summary.json").read_text())
+
+
+def _message_index_after_a_middle_chunk(bag: Path) -> tuple[Path, int]:
+    """(the MCAP file, the byte offset of the first record after a middle chunk: a message
+    index record), found with the mcap library's own summary."""
+    from mcap.reader import make_reader
+
+    mcap = next(bag.glob("*.mcap"))
+    with open(mcap, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
+    c = chunks[len(chunks) // 2]
+    at = c.chunk_start_offset + c.chunk_length
+    assert c.message_index_length > 0 and mcap.read_bytes()[at] == 0x07  # MESSAGE_INDEX
+    return mcap, at
+
+
+@pytest.fixture(scope="module")
+def split_bag(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("split")
+    return joint_states_bag(d / "arm", pr2_arm_text(), PR2_JOINTS, 3000, smooth_q(7, 5),
+                            chunk_size=8192)
+
+
+@pytest.mark.parametrize("damage", ["length", "opcode"])
+def test_damage_between_chunks_is_reported_as_single_replay_reports(split_bag, tmp_path,
+                                                                    damage):
+    # Before: a message index record with a bad length gave bytes_missing 447 and a note in
+    # single replay, 0 and no note in fleet (its split path assumed an intact file); a record
+    # whose opcode is unknown: records_skipped 1 in replay, 0 in fleet.
+    import shutil
+    import struct
+
+    bag = tmp_path / "bag"
+    shutil.copytree(split_bag, bag)
+    mcap, at = _message_index_after_a_middle_chunk(bag)
+    data = bytearray(mcap.read_bytes())
+    if damage == "length":
+        data[at + 1:at + 9] = struct.pack("<Q", 1 << 40)  # runs over the next chunk
+    else:
+        data[at] = 0x7E  # not an MCAP opcode
+    mcap.write_bytes(bytes(data))
+    ref = replay_summary(bag, tmp_path / "ref")
+    if damage == "length":
+        assert ref["read"]["bytes_missing"] > 0
+    else:
+        assert ref["read"]["records_skipped"] == 1
+    out = tmp_path / "fleet"
+    plan, res = run_bag(str(bag), out, options(["--max-ticks", "500"]))
+    assert res["status"] == "computed", res
+    got = json.loads((out / "bags" / plan.bag_id / "summary.json").read_text())
+    assert {k: v for k, v in got.items() if k not in IGNORED} == \
+        {k: v for k, v in ref.items() if k not in IGNORED}
+
+
+def test_an_intact_bag_is_still_split(split_bag, tmp_path):
+    ref = replay_summary(split_bag, tmp_path / "ref")
+    out = tmp_path / "fleet"
+    plan, res = run_bag(str(split_bag), out, options(["--max-ticks", "500"]))
+    assert plan.ranges is not None and len(plan.ranges) >= 5
+    got = json.loads((out / "bags" / plan.bag_id / "summary.json").read_text())
+    assert got["fleet"]["ranges"] == len(plan.ranges)
+    assert {k: v for k, v in got.items() if k not in IGNORED} == \
+        {k: v for k, v in ref.items() if k not in IGNORED}

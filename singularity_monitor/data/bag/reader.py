@@ -155,10 +155,12 @@ def _read_index(path: Path, notes: list | None = None) -> _Index | None:
 class _Scan:
     """One MCAP file, record by record, guided by its summary's chunk index when intact."""
 
-    def __init__(self, path: Path, report: ReadReport, index: _Index | None):
+    def __init__(self, path: Path, report: ReadReport, index: _Index | None,
+                 skip_chunks: bool = False):
         self.path = path
         self.report = report
         self.index = index
+        self.skip_chunks = skip_chunks  # indexed chunks taken as read (their readers check)
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.chunked = bool(index is not None and index.chunks)  # a chunk seen or indexed
@@ -191,6 +193,11 @@ class _Scan:
                 if pos in at:                       # an indexed chunk: its extent is known
                     ci = at[pos]
                     seen.add(pos)
+                    if self.skip_chunks:
+                        rep.bytes_read_ok += ci.chunk_length
+                        rep.chunks += 1
+                        pos += ci.chunk_length
+                        continue
                     unit = self._indexed_chunk(f, ci)
                     pos += ci.chunk_length
                     if unit is not None:
@@ -843,6 +850,20 @@ class BagReader:
                                      ci.message_start_time, ci.message_end_time,
                                      ci.uncompressed_size, _index_counts(ci, idx.summary)))
         return out
+
+    def between_chunks(self) -> ReadReport:
+        """What a whole read (:meth:`batches`) would report of everything but the indexed
+        chunks' contents: every other record (message indexes, definitions, the summary) is
+        walked as the whole read walks it, each indexed chunk is skipped by its index entry
+        and counted as read. An intact file gives a report with nothing to say (no note, no
+        damage, every byte read); damage between chunks shows as it would in the whole read.
+        (Chunk contents are checked by :meth:`chunk_batches`.)"""
+        report = ReadReport()
+        if isinstance(self.storage, McapStorage):
+            for path in self.files:
+                for _ in _Scan(path, report, self.storage.index(path), skip_chunks=True).units():
+                    pass
+        return report
 
     def chunk_batches(self, first: int, stop: int, topics=None) -> Iterator[MessageBatch]:
         """Like :meth:`batches` for chunks ``first`` to ``stop - 1`` of :meth:`chunks` only,

@@ -8,7 +8,8 @@ the singular region follow) and so do their
 :class:`~singularity_monitor.offline.source.SourceFacts` (messages, skipped ones, joint names).
 What a whole-bag pass would also have reported is taken from the plan: the read report of an
 intact file (every byte and chunk read, every message its summary counts; a range that met a
-damaged or recovered chunk made the bag be read whole instead) and the expected count.
+damaged or recovered chunk, or damage between the chunks found when planning, made the bag be
+read whole instead) and the expected count.
 """
 from __future__ import annotations
 

@@ -10,8 +10,9 @@
   first recovers the configuration known at its start from the chunks before it.
 * :func:`finish_bag` (one per bag, after its ranges): merges the ranges (:mod:`.merge`),
   writes the bag's summary.json (the one replay writes) and, last, its manifest; returns the
-  bag's summary row. A range that met a damaged chunk makes the bag be read whole instead, so a
-  damaged bag gives exactly what a single replay gives.
+  bag's summary row. A range that met a damaged chunk makes the bag be read whole instead, as
+  does damage between the chunks (found when planning: every record but the chunks' contents
+  walked as a whole read walks it), so a damaged bag gives exactly what a single replay gives.
 
 Every deliberate error (a damaged or foreign bag, a robot without a chain...) becomes the bag's
 ``error``; the run goes on.
@@ -153,6 +154,8 @@ def _split(plan: Plan, bag, options: FleetOptions) -> None:
         acc += c.messages.get(src.topic, 0)
     if len(cuts) == 1:
         return
+    if not _intact_between_chunks(reader.between_chunks()):
+        return  # damage outside the chunks: the whole read reports it, as replay's does
     ranges = list(zip(cuts, cuts[1:] + [len(chunks)]))
     if not options.urdf_given:
         found = _first_robot_description(reader, chunks, src.rd_topics, bag)
@@ -180,6 +183,14 @@ def _split(plan: Plan, bag, options: FleetOptions) -> None:
     plan.read_notes = list(reader.storage.notes) + reader.metadata_notes()
     plan.bytes_total = sum(f.stat().st_size for f in reader.files)
     plan.chunks_total = len(chunks)
+
+
+def _intact_between_chunks(report) -> bool:
+    """Nothing outside the chunks that a whole read would report (the ranges read only the
+    chunks, and merge_passes reports the rest as intact)."""
+    return (not report.truncated and not report.damaged and not report.recovered
+            and not report.skipped_records and report.error is None and not report.notes
+            and report.bytes_read_ok == report.bytes_total)
 
 
 def _first_robot_description(reader, chunks, topics, bag) -> tuple[str, str] | None:
