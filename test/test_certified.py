@@ -739,11 +739,13 @@ def test_certificates_hold_with_a_length_scale(name, ref):
     assert total > 1000
 
 
-def _lam_scaled(name, ref, rows, q, d, scale):
+def _lam_scaled(name, ref, rows, q, d, scale, ia=None):
     """The independent lambda_min of J with its linear rows divided by ``scale`` (the model's
-    length_scale), at q + joint errors, with the virtual errors in metres and radians."""
-    chain, ia = arm(name)
-    n = chain.n
+    length_scale), at q + joint errors, with the virtual errors in metres and radians
+    (``ia``: another IndependentArm than the named arm's)."""
+    if ia is None:
+        ia = arm(name)[1]
+    n = ia.n
     q = np.broadcast_to(q, (len(d), n))
     J = ia.jacobian(q + d[:, :n], d[:, n:], ref).copy()
     J[:, :3, :] /= scale
@@ -816,3 +818,134 @@ def test_prismatic_limits_with_a_length_scale(scale):
                     got = _lam_scaled(name, ref, rows, q, d, scale)
                     assert (got < lam0).sum() == 0, f"min {got.min():.6g} < {lam0:.6g}"
     assert inside >= 6 and beyond >= 6
+
+
+# ----------------------------------------------------------------------------------------------
+# The published path: MarginModel.evaluate's "certified" and "certified_scale" (what replay,
+# analyze and the monitor publish; their units go through the schema's length_power, not
+# CertifiedModel._to_physical), attacked with random errors checked by the independent arm
+
+
+def _stated_weights(n: int, locations: int, joint: float, translation: float,
+                    rotation: float) -> np.ndarray:
+    """The box half-widths in element order, from the stated uncertainties alone."""
+    return np.concatenate([np.full(n, joint),
+                           np.tile([translation] * 3 + [rotation] * 3, locations)])
+
+
+def _attack_published(model, ia, ref, rows, scale, q, weights, rng, lam0) -> int:
+    """Samples within the published radii and box at q; asserts none enters the region."""
+    m = model.evaluate(q)
+    radii, s = np.asarray(m["certified"], dtype=float), float(m["certified_scale"])
+    assert np.all(radii >= 0)
+    parts = [segment_samples(radii, points=16)]
+    fin = np.isfinite(radii) & (radii > 0)
+    # random points of the segments (not only the grid), every element on its own
+    for e in np.flatnonzero(fin):
+        d = np.zeros((24, len(radii)))
+        d[:, e] = rng.uniform(-1.0, 1.0, 24) * radii[e]
+        parts.append(d)
+    if math.isfinite(s) and s > 0:
+        signs = -np.sign(np.asarray(m["dlambda"], dtype=float))
+        signs[signs == 0] = 1.0
+        parts.append(box_samples(s * weights, ia.n, signs, rng))
+    d = np.vstack(parts)
+    got = _lam_scaled("", ref, rows, q, d, scale, ia=ia)
+    assert (got < lam0).sum() == 0, f"min {got.min():.6g} < lambda_0 {lam0:.6g}"
+    return len(d)
+
+
+@pytest.mark.parametrize("name,ref,rows,scale", [("pr2", "spatial", "full", 0.4),
+                                                 ("generated", "end_effector", "full", 2.5),
+                                                 ("generated", "spatial", "full", 0.4),
+                                                 ("ur5", "end_effector", "translation", 2.5)])
+def test_published_certificates_hold_with_a_length_scale(name, ref, rows, scale):
+    """MarginModel.evaluate(q)["certified"] / ["certified_scale"] with length_scale != 1: no
+    sample within a published radius or the published box enters the region of the scaled J
+    (the independent arm). The published radii also equal CertifiedModel's (two unit paths)."""
+    from singularity_monitor.core.certified import CertifiedModel, Uncertainty
+    from singularity_monitor.core.margins import MarginModel, MarginSettings
+
+    chain, ia = arm(name)
+    rng = _rng("published", name, ref, rows, scale)
+    qs = random_configurations(chain, rng, 600)
+    lam = MarginModel(chain, MarginSettings(lambda_0=0.0, reference=ref, rows=rows,
+                                            locations=(), length_scale=scale)
+                      ).evaluate_batch(qs).lambda_min
+    lam0 = float(np.quantile(lam, 0.3))
+    size = float(np.linalg.norm(chain.tip[:3, 3]))
+    j, t, r = 0.004, 0.002 * size, 0.004
+    unc = Uncertainty(joint=j, translation=t, rotation=r)
+    model = MarginModel(chain, MarginSettings(lambda_0=lam0, reference=ref, rows=rows,
+                                              length_scale=scale, uncertainty=unc))
+    cm = CertifiedModel(model, unc)
+    weights = _stated_weights(chain.n, len(model.locations), j, t, r)
+    near = qs[(lam > 1.02 * lam0) & (lam < 3.0 * lam0)][:5]
+    assert len(near) >= 3
+    total = boxes = 0
+    for q in near:
+        total += _attack_published(model, ia, ref, rows, scale, q, weights, rng, lam0)
+        m = model.evaluate(q)
+        boxes += math.isfinite(m["certified_scale"]) and m["certified_scale"] > 0
+        np.testing.assert_array_equal(m["certified"], cm.evaluate(q, exact=False).certified)
+    assert boxes >= 1 and total >= 2000
+
+
+_CARTESIAN_WRIST = """<robot name="cw">
+  <link name="b"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/>
+  <link name="l5"/><link name="l6"/><link name="tip"/>
+  <joint name="j1" type="prismatic"><parent link="b"/><child link="l1"/>
+    <origin xyz="0 0 0"/><axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j2" type="prismatic"><parent link="l1"/><child link="l2"/>
+    <origin xyz="0 0 0"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j3" type="prismatic"><parent link="l2"/><child link="l3"/>
+    <origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j4" type="revolute"><parent link="l3"/><child link="l4"/>
+    <origin xyz="0 0 0"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j5" type="revolute"><parent link="l4"/><child link="l5"/>
+    <origin xyz="0 0 0"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/>
+  </joint>
+  <joint name="j6" type="revolute"><parent link="l5"/><child link="l6"/>
+    <origin xyz="0 0 0"/><axis xyz="1 0 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/>
+  </joint>
+  <joint name="t" type="fixed"><parent link="l6"/><child link="tip"/><origin xyz="0 0 0"/></joint>
+</robot>"""
+
+
+@pytest.mark.parametrize("ref", REFS)
+@pytest.mark.parametrize("scale", [0.4, 2.5])
+def test_published_certificates_hold_at_a_repeated_lambda_min(ref, scale):
+    """Three orthogonal prismatic joints and a spherical wrist centred on the tip, at q = 0:
+    J = I (independent arm), so J J^T with the linear rows over L is diag(1/L^2 x3, 1 x3) and
+    lambda_min has multiplicity 3 (its derivatives one-sided). The published radii and box
+    still hold against random errors, for both references."""
+    from singularity_monitor.core.certified import Uncertainty
+    from singularity_monitor.core.margins import MarginModel, MarginSettings
+    from singularity_monitor.core.urdf import load_urdf
+
+    chain = load_urdf(_CARTESIAN_WRIST).chain("b", "tip")
+    ia = IndependentArm(_CARTESIAN_WRIST, "b", "tip", chain.locations)
+    q = np.zeros(6)
+    lam_expect = min(1.0, 1.0 / scale**2)
+    lam_ind = _lam_scaled("", ref, "full", q, np.zeros((1, 6 + 6 * 7)), scale, ia=ia)[0]
+    assert lam_ind == pytest.approx(lam_expect, rel=1e-12)
+    lam0 = 0.3 * lam_expect
+    j, t, r = 0.01, 0.01, 0.01
+    unc = Uncertainty(joint=j, translation=t, rotation=r)
+    model = MarginModel(chain, MarginSettings(lambda_0=lam0, reference=ref, length_scale=scale,
+                                              uncertainty=unc))
+    m = model.evaluate(q)
+    assert bool(m["repeated"]) and m.lambda_min == pytest.approx(lam_expect, rel=1e-12)
+    assert np.any(np.isfinite(m["certified"]) & (m["certified"] > 0))
+    assert math.isfinite(m["certified_scale"]) and m["certified_scale"] > 0
+    weights = _stated_weights(6, len(model.locations), j, t, r)
+    rng = _rng("repeated", ref, scale)
+    total = _attack_published(model, ia, ref, "full", scale, q, weights, rng, lam0)
+    # and near q = 0 (lambda_min nearly repeated: the eigenvector basis turns fast)
+    for q1 in rng.normal(0.0, 1e-6, (3, 6)):
+        total += _attack_published(model, ia, ref, "full", scale, q1, weights, rng, lam0)
+    assert total > 1000
