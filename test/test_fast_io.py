@@ -108,3 +108,58 @@ def test_thread_stops_on_context_shutdown(ros_context):
         time.sleep(0.01)
     assert not js.alive
     mon.destroy_node()
+
+
+def test_a_wake_up_takes_a_bounded_number_of_messages(ros_context):
+    """Before: one wake-up took every queued message into one list (a keep-all queue, or a
+    flood arriving while it took, made it as long as the sender wished). Now at most the QoS
+    depth (MAX_TAKE for keep all) per wake-up; the rest is taken at the next, none lost."""
+    import threading
+
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from singularity_monitor.ros.fast_io import MAX_TAKE, DedicatedSubscription
+
+    keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                          reliability=ReliabilityPolicy.RELIABLE)
+    node = rclpy.create_node("take_bound", context=ros_context)
+    bursts: list[int] = []
+    stamps: list[int] = []
+    done = threading.Event()
+    total = 3 * MAX_TAKE
+
+    def on_message(raw, _info, burst):
+        bursts.append(burst)
+        stamps.append(deserialize_message(raw, JointState).header.stamp.sec)
+        if len(stamps) == total:
+            done.set()
+
+    sub = DedicatedSubscription(node, JointState, "bounded", keep_all, on_message,
+                                lambda exc: None, name="take_bound")
+    assert sub.max_take == MAX_TAKE
+    pub = node.create_publisher(JointState, "bounded", keep_all)
+    try:
+        deadline = time.monotonic() + 10
+        while pub.get_subscription_count() == 0:
+            assert time.monotonic() < deadline, "no match"
+            time.sleep(0.01)
+        msg = JointState()
+        for k in range(total):  # all queued before the thread takes any
+            msg.header.stamp.sec = k
+            pub.publish(msg)
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+        sub.start()
+        assert done.wait(10), f"{len(stamps)} of {total} taken"
+        assert stamps == list(range(total))
+        assert max(bursts) <= MAX_TAKE
+    finally:
+        sub.destroy()
+        node.destroy_node()
+    keep_last = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=7)
+    node = rclpy.create_node("take_bound_last", context=ros_context)
+    sub = DedicatedSubscription(node, JointState, "bounded", keep_last, on_message,
+                                lambda exc: None)
+    assert sub.max_take == 7
+    sub.destroy()
+    node.destroy_node()

@@ -4,10 +4,10 @@ pre-serialised output messages.
 Why: rclpy's SingleThreadedExecutor rebuilds its wait set (every subscription, timer and the
 six parameter services of a node) on every wake-up, which at 1 kHz costs several times the
 work of a monitor tick. :class:`DedicatedSubscription` waits on a wait set holding only one
-subscription and two guard conditions (stop, SIGINT), takes every queued message (serialised
-bytes) and hands it to a callback on its own thread. The subscription is created with the
-low-level ``_rclpy.Subscription`` (what ``Node.create_subscription`` wraps) and is *not*
-registered with the node, so no executor also waits on it (two consumers would race).
+subscription and a stop guard condition, takes the queued messages (serialised bytes, at most
+the QoS depth per wake-up) and hands them to a callback on its own thread. The subscription is
+created with the low-level ``_rclpy.Subscription`` (what ``Node.create_subscription`` wraps)
+and is *not* registered with the node, so no executor also waits on it (two consumers would race).
 
 :class:`CdrJointStateOut` / :class:`CdrFloat64Out` keep one serialised message each whose
 stamp and float64 arrays are written in place (numpy views on the CDR buffer), so publishing
@@ -22,12 +22,16 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from rclpy.event_handler import QoSSubscriptionEventType
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import HistoryPolicy
 from rclpy.serialization import serialize_message
-from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.type_support import check_is_valid_msg_type
 
 #: wait timeout of the dedicated thread: the longest it takes to notice a context shutdown
-#: that triggered neither guard condition (e.g. rclpy.shutdown without destroy_node)
+#: that did not trigger the stop guard condition
 POLL_NS = 200_000_000
+#: messages taken per wake-up when the QoS gives no depth (keep all): the rest stay queued in
+#: the middleware and the wait set wakes again at once, so memory stays bounded in a flood
+MAX_TAKE = 1000
 
 _STAMP = struct.Struct("<iI")  # builtin_interfaces/Time right after the encapsulation header
 #: bytes of an empty JointState in minimal CDR: encapsulation 4, stamp 8, frame_id 4 + 4, and
@@ -40,8 +44,10 @@ class DedicatedSubscription:
 
     Start with :meth:`start`; :meth:`destroy` stops the thread (guard condition + join with a
     timeout) and destroys the subscription. The thread also ends by itself when the context
-    shuts down. An exception from ``on_message`` goes to ``on_error(exc)`` while running and is
-    swallowed silently once stopping (no traceback on shutdown).
+    shuts down (an on-shutdown callback triggers the guard condition). A wake-up takes at
+    most ``qos.depth`` messages (keep last; :data:`MAX_TAKE` for keep all). An exception from
+    ``on_message`` goes to ``on_error(exc)`` while running and is swallowed silently once
+    stopping (no traceback on shutdown).
     """
 
     def __init__(self, node, msg_type, topic: str, qos,
@@ -53,6 +59,7 @@ class DedicatedSubscription:
         self._on_message = on_message
         self._on_error = on_error
         self._on_lost = on_lost
+        check_is_valid_msg_type(msg_type)  # loads the type support, as create_subscription does
         with node.handle:
             self.handle = _rclpy.Subscription(node.handle, msg_type, topic,
                                               qos.get_c_qos_profile())
@@ -66,7 +73,8 @@ class DedicatedSubscription:
                 self._lost_event = None
         with self._context.handle:
             self._stop_gc = _rclpy.GuardCondition(self._context.handle)
-        self._sigint_gc = SignalHandlerGuardCondition(self._context)
+        keep_last = qos.history != HistoryPolicy.KEEP_ALL and qos.depth > 0
+        self.max_take = int(qos.depth) if keep_last else MAX_TAKE
         self._stopping = False
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._context.on_shutdown(self._wake)  # weak method: no cycle keeps us alive
@@ -101,8 +109,7 @@ class DedicatedSubscription:
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
         stopped = not self._thread.is_alive()
-        destroyers = [self.handle.destroy_when_not_in_use, self._sigint_gc.destroy,
-                      self._stop_gc.destroy_when_not_in_use]
+        destroyers = [self.handle.destroy_when_not_in_use, self._stop_gc.destroy_when_not_in_use]
         if self._lost_event is not None:
             destroyers.insert(0, self._lost_event.destroy_when_not_in_use)
         for destroy in destroyers:
@@ -113,19 +120,18 @@ class DedicatedSubscription:
         return stopped
 
     def _run(self) -> None:
-        sub, stop_gc, sigint_gc = self.handle, self._stop_gc, self._sigint_gc.handle
+        sub, stop_gc, max_take = self.handle, self._stop_gc, self.max_take
         msg_type, on_message, context = self._msg_type, self._on_message, self._context
         event = self._lost_event
         wait_set = None
         try:
-            with sub, stop_gc, sigint_gc, (event if event is not None else _NoLock()):
-                wait_set = _rclpy.WaitSet(1, 2, 0, 0, 0, 1 if event is not None else 0,
+            with sub, stop_gc, (event if event is not None else _NoLock()):
+                wait_set = _rclpy.WaitSet(1, 1, 0, 0, 0, 1 if event is not None else 0,
                                           context.handle)
                 while not self._stopping:
                     wait_set.clear_entities()
                     wait_set.add_subscription(sub)
                     wait_set.add_guard_condition(stop_gc)
-                    wait_set.add_guard_condition(sigint_gc)
                     ev_index = wait_set.add_event(event) if event is not None else -1
                     wait_set.wait(POLL_NS)
                     if self._stopping or not context.ok():
@@ -135,7 +141,8 @@ class DedicatedSubscription:
                         if status is not None and status.total_count_change:
                             self._on_lost(int(status.total_count_change))
                     taken = []
-                    while not self._stopping:  # drain: every message queued by now
+                    # what is queued, bounded: the rest wakes the wait set again at once
+                    while len(taken) < max_take and not self._stopping:
                         t = sub.take_message(msg_type, True)
                         if t is None:
                             break
@@ -250,4 +257,4 @@ class CdrFloat64Out:
         return bytes(self._buf)
 
 
-__all__ = ["CdrFloat64Out", "CdrJointStateOut", "DedicatedSubscription", "POLL_NS"]
+__all__ = ["CdrFloat64Out", "CdrJointStateOut", "DedicatedSubscription", "MAX_TAKE", "POLL_NS"]

@@ -14,21 +14,23 @@ Construct in-process (sharing a Context and an executor with other nodes)::
 Subscribes: ``joint_states`` (sensor_msgs/JointState, best effort: matches reliable and
 best-effort publishers), ``robot_description`` (std_msgs/String, reliable + transient_local,
 only while the robot_description parameter is empty).
-Publishes: ``/diagnostics`` (every publish_period), and per tick ``~/lambda_min``
-(std_msgs/Float64), ``~/joint_margins`` and ``~/geometry_margins`` (sensor_msgs/JointState:
-name = element, position = margin, velocity = dlambda, header.stamp = the source joint_states
-stamp). See docs/monitor.md.
+Publishes: ``/diagnostics`` (every publish_period), per tick ``~/lambda_min``
+(std_msgs/Float64, unstamped), ``~/joint_margins`` and ``~/geometry_margins``
+(sensor_msgs/JointState: name = element, position = margin, velocity = dlambda, effort =
+certified radius) and ``~/scalars`` (sensor_msgs/JointState: name = the schema's tick fields,
+lambda_min ..., position = their values), these three stamped with the source joint_states
+stamp; and the latched ``~/config`` (std_msgs/String, JSON: the configuration the margins are
+computed with, on every model change). See docs/monitor.md.
 
 Threads: joint_states is not served by the executor. A thread owned by the node
 (:class:`~singularity_monitor.ros.fast_io.DedicatedSubscription`) waits on a wait set holding
-only that subscription (plus a stop and a SIGINT guard condition), takes every queued message
-as CDR bytes, decodes stamp / names / positions with
-:func:`singularity_monitor.data.joint_states.decode_joint_state`, runs the tick and publishes the
-three
-per-tick messages pre-serialised. Everything else (parameter services, the diagnostics timer,
-the robot_description subscription) runs on whatever executor the node is added to. Model
-swaps and the diagnostics window are guarded by one lock shared with the tick thread. The
-thread stops in :meth:`MonitorNode.destroy_node` and on context shutdown.
+only that subscription (plus a stop guard condition), takes the queued messages (at most the
+QoS depth per wake-up) as CDR bytes, decodes stamp / names / positions with
+:func:`singularity_monitor.data.joint_state_cdr.decode_joint_state`, runs the tick and publishes
+the four per-tick messages pre-serialised. Everything else (parameter services, the
+diagnostics timer, the robot_description subscription) runs on whatever executor the node is
+added to. Model swaps and the diagnostics window are guarded by one lock shared with the tick
+thread. The thread stops in :meth:`MonitorNode.destroy_node` and on context shutdown.
 """
 from __future__ import annotations
 
