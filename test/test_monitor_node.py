@@ -282,3 +282,40 @@ def test_bad_parameter_override_is_one_clear_error(ros_context):
     with pytest.raises(ValueError, match="lambda_0"):
         MonitorNode("bad", context=ros_context,
                     parameter_overrides=[Parameter("lambda_0", value=-2.0)])
+
+
+def test_a_large_urdf_is_parsed_outside_the_tick_lock(harness, urdf_text):
+    """Before: the URDF was parsed and its model built while holding the lock the joint_states
+    thread ticks under (a 7.4 MB URDF held it 0.73 s: every tick waited), and a URDF set as a
+    parameter was parsed twice, the second time under the lock. Now only the swap is locked,
+    on both paths (topic callback, parameter)."""
+    import threading
+
+    pad = "".join(f'<link name="pad_{i}"/>' for i in range(200_000))
+    big = urdf_text.replace("</robot>", pad + "</robot>")
+    swapped = big.replace('<origin xyz="0.4 0 0"', '<origin xyz="0.45 0 0"', 1)
+    mon = harness.mon
+
+    def longest_wait_for_the_lock(change) -> tuple[float, float]:
+        worker = threading.Thread(target=change)
+        t0 = time.monotonic()
+        worker.start()
+        longest = 0.0
+        while worker.is_alive():
+            asked = time.monotonic()
+            with mon._lock:
+                pass
+            longest = max(longest, time.monotonic() - asked)
+            time.sleep(0.001)
+        worker.join()
+        return longest, time.monotonic() - t0
+
+    for change in (lambda: mon._on_robot_description(String(data=big)),
+                   lambda: mon.set_parameters([Parameter("robot_description", value=swapped)])):
+        before = mon.state.model
+        longest, took = longest_wait_for_the_lock(change)
+        assert mon.state.model is not before and mon.state.model_error is None
+        assert took > 0.2, f"the change took only {took:.3f} s: nothing to measure"
+        assert longest < 0.1, f"the lock was held {longest:.3f} s of a {took:.3f} s change"
+    assert mon.get_parameter("robot_description").value == swapped
+    harness.tick(joint_names(urdf_text), Q_OK)  # and the node still ticks

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -103,6 +104,18 @@ class _Window:
         self.outcome_worst = -1
 
 
+@dataclass(frozen=True)
+class PreparedUrdf:
+    """A URDF parsed and its model built (:meth:`MonitorState.prepare_urdf`), not yet in use:
+    ``robot`` None when the URDF did not parse, ``model`` None when its chain is unusable
+    (``error`` says why)."""
+
+    config: MonitorConfig
+    robot: Robot | None
+    model: MarginModel | None
+    error: str | None
+
+
 class MonitorState:
     """The monitor without ROS. ``now`` arguments are seconds of a monotonic clock."""
 
@@ -153,16 +166,38 @@ class MonitorState:
     def set_robot_description(self, text: str) -> str | None:
         """A new URDF (parameter or topic). Returns the error, if any; on error the last valid
         model keeps serving and the error shows in the ``inputs`` status until a good URDF."""
+        return self.use_urdf(self.prepare_urdf(text))
+
+    def prepare_urdf(self, text: str, config: MonitorConfig | None = None) -> PreparedUrdf:
+        """Parse ``text`` and build its model for ``config`` (default: the current one)
+        without changing anything: the slow part of a URDF change (0.6 s for a 7 MB URDF),
+        which the node runs outside its tick lock; :meth:`use_urdf` applies it."""
+        config = config if config is not None else self.config
         try:
             robot = parse_urdf(text)
         except ValueError as exc:
-            self.model_error = self._keeping(f"robot_description rejected: {exc}")
-            return self.model_error
-        self.robot = robot
+            return PreparedUrdf(config, None, None, f"robot_description rejected: {exc}")
         try:
-            model = build_model(robot, self.config)
+            return PreparedUrdf(config, robot, build_model(robot, config), None)
         except ValueError as exc:
-            self.model_error = self._keeping(f"robot {robot.name!r}: {exc}")
+            return PreparedUrdf(config, robot, None, f"robot {robot.name!r}: {exc}")
+
+    def use_urdf(self, prepared: PreparedUrdf) -> str | None:
+        """Apply a :meth:`prepare_urdf` result (cheap, unless the parameters changed since:
+        the model is then rebuilt for them). Returns the error, like
+        :meth:`set_robot_description`."""
+        if prepared.robot is None:
+            self.model_error = self._keeping(prepared.error or "robot_description rejected")
+            return self.model_error
+        robot = self.robot = prepared.robot
+        model, error = prepared.model, prepared.error
+        if prepared.config is not self.config and prepared.config != self.config:
+            try:
+                model, error = build_model(robot, self.config), None
+            except ValueError as exc:
+                model, error = None, f"robot {robot.name!r}: {exc}"
+        if model is None:
+            self.model_error = self._keeping(error or f"robot {robot.name!r}: no model")
             return self.model_error
         self._use(model, robot)
         return None
@@ -413,7 +448,8 @@ def _tick_values(model: MarginModel, m: Margins | None) -> tuple[tuple[str, str]
                  if f.status_key is not None and f.name != "lambda_min")
 
 
-__all__ = ["DEFAULT_NODE_NAME", "MonitorConfig", "MonitorState", "build_model", "warm_up"]
+__all__ = ["DEFAULT_NODE_NAME", "MonitorConfig", "MonitorState", "PreparedUrdf", "build_model",
+           "warm_up"]
 
 
 def warm_up() -> None:

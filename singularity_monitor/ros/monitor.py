@@ -148,45 +148,51 @@ class MonitorNode(Node):
 
     # -- parameters --------------------------------------------------------------------------
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Refuse a bad change with a reason: the new model is built here, applied after."""
+        """Refuse a bad change with a reason: the new model is built here (outside the tick
+        lock), and only swapped in after."""
         values = P.values_of(self, MonitorConfig)
         values.update({p.name: p.value for p in params if p.name in values})
         changed = {p.name for p in params}
+        prepared = model = None
         try:
             config = MonitorConfig.from_values(values)
-            urdf = config.robot_description if "robot_description" in changed else None
-            model = None
-            if changed & set(MODEL_PARAMETERS):
-                model = self.state.candidate(config, urdf or None)
+            urdf = config.robot_description if "robot_description" in changed else ""
+            if urdf:
+                prepared = self.state.prepare_urdf(urdf, config)
+                if prepared.error is not None:
+                    raise ValueError(prepared.error)
+            elif changed & set(MODEL_PARAMETERS):
+                model = self.state.candidate(config)
         except ValueError as exc:
             self._pending = None
             return SetParametersResult(successful=False, reason=str(exc))
-        self._pending = (config, model, changed, config.robot_description)
+        self._pending = (config, model, prepared, changed, config.robot_description)
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
         if self._pending is None:
             return
-        config, model, changed, urdf = self._pending
+        config, model, prepared, changed, urdf = self._pending
         self._pending = None
         old_period = self.state.config.publish_period
+        error = None
         if "robot_description" in changed:
             self._urdf_param = urdf
             if urdf:
                 self._unsubscribe_urdf()
-                with self._lock:
-                    self.state.apply_config(config)
-                    self._apply_urdf(urdf)
             else:
                 self._subscribe_urdf()
         with self._lock:
-            if changed & set(MODEL_PARAMETERS) - {"robot_description"} and \
-                    not ("robot_description" in changed and urdf):
+            if prepared is not None:  # the URDF's model, built with the new parameters
+                self.state.apply_config(config)
+                error = self.state.use_urdf(prepared)
+            elif changed & set(MODEL_PARAMETERS) - {"robot_description"}:
                 error = self.state.set_config(config, model)
             else:
-                error = None
                 self.state.apply_config(config)
-        if error:
+        if prepared is not None:
+            self._report_urdf(error)
+        elif error:
             self._log.error(error)
         if config.publish_period != old_period:
             self.destroy_timer(self._timer)
@@ -210,8 +216,15 @@ class MonitorNode(Node):
         self._apply_urdf(msg.data)
 
     def _apply_urdf(self, text: str) -> None:
+        # parse and build without the lock (a large URDF takes most of a second: the tick
+        # thread must not wait for it), then swap the model in under it
+        prepared = self.state.prepare_urdf(text)
         with self._lock:
-            error = self.state.set_robot_description(text)
+            error = self.state.use_urdf(prepared)
+        self._report_urdf(error)
+
+    def _report_urdf(self, error: str | None) -> None:
+        with self._lock:
             model, robot_name = self.state.model, self.state.robot_name
         if error:
             self._log.error(clean(error), throttle_duration_sec=LOG_THROTTLE_S)
