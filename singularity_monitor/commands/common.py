@@ -5,7 +5,7 @@ import argparse
 
 from singularity_monitor.commands.argtypes import nonneg_float, nonneg_floats, positive_float
 from singularity_monitor.core.defaults import DEFAULT_LAMBDA_0
-from singularity_monitor.errors import UsageError
+from singularity_monitor.errors import UsageError, one_line
 
 
 def add_model_arguments(parser: argparse.ArgumentParser, urdf_help: str | None = None) -> None:
@@ -77,9 +77,9 @@ def build_model(args: argparse.Namespace, urdf_text: str | None = None,
     tip = args.tip or recorded.get("tip_link") or (defaults["tip_link"] if use_pr2 else None)
     if base is None or tip is None:
         raise UsageError("--base and --tip are required with a URDF other than the PR2 default")
-    lambda0 = setting("lambda_0", "lambda0")
-    lambda0 = DEFAULT_LAMBDA_0 if lambda0 is None else float(lambda0)
     try:
+        lambda0 = setting("lambda_0", "lambda0")
+        lambda0 = DEFAULT_LAMBDA_0 if lambda0 is None else float(lambda0)
         robot = load_urdf(args.urdf if args.urdf is not None else
                           (urdf_text if urdf_text is not None else resources.pr2_urdf()))
         chain = robot.chain(base, tip)
@@ -97,5 +97,7 @@ def build_model(args: argparse.Namespace, urdf_text: str | None = None,
                                   exact=bool(getattr(args, "exact", False) if exact is None
                                              else exact))
         return MarginModel(chain, settings)
-    except ValueError as exc:  # a bad --locations or --lambda0: the user's input
-        raise UsageError(str(exc)) from None
+    except (ValueError, TypeError) as exc:  # a bad --locations or --lambda0: the user's input
+        # (a recorded configuration's values are checked by run_config.parse; TypeError too,
+        # so a value of a wrong type from anywhere is one line, not a traceback)
+        raise UsageError(one_line(exc)) from None

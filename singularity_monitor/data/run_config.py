@@ -9,9 +9,13 @@ leaves open. The document is JSON with a ``singularity_monitor`` key (the format
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Callable
 from typing import Any
 
-__all__ = ["FORMAT", "KEYS", "document", "parse"]
+from singularity_monitor.core.kinematics import REFERENCES, ROWS
+
+__all__ = ["CHECKS", "FORMAT", "KEYS", "document", "parse", "parse_checked"]
 
 FORMAT = 1
 #: the settings a document carries (besides robot and format)
@@ -32,17 +36,79 @@ def document(robot: str, settings: dict[str, Any], fields: list[str]) -> str:
     return json.dumps(doc, sort_keys=True)
 
 
+def _number(v: Any, low: float, strict: bool) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) \
+        and (v > low if strict else v >= low)
+
+
+def _nonneg(v: Any) -> bool:
+    return _number(v, 0.0, strict=False)
+
+
+def _positive(v: Any) -> bool:
+    return _number(v, 0.0, strict=True)
+
+
+def _name(v: Any) -> bool:
+    return isinstance(v, str) and bool(v)
+
+
+def _locations(v: Any) -> bool:
+    return isinstance(v, str) or (isinstance(v, list) and all(isinstance(x, str) for x in v))
+
+
+def _joint_uncertainty(v: Any) -> bool:
+    return _nonneg(v) or (isinstance(v, list) and bool(v) and all(_nonneg(x) for x in v))
+
+
+#: what each key's value must be, and how a note says it (the command line's rules)
+CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "base_link": (_name, "a link name"), "tip_link": (_name, "a link name"),
+    "lambda_0": (_nonneg, "a finite number >= 0"),
+    "reference": (lambda v: v in REFERENCES, f"one of {', '.join(REFERENCES)}"),
+    "rows": (lambda v: v in ROWS, f"one of {', '.join(ROWS)}"),
+    "locations": (_locations, "a string or a list of joint names"),
+    "length_scale": (_positive, "a finite number > 0"),
+    "joint_uncertainty": (_joint_uncertainty, "a finite number >= 0 or a list of them"),
+    "translation_uncertainty": (_nonneg, "a finite number >= 0"),
+    "rotation_uncertainty": (_nonneg, "a finite number >= 0"),
+    "translation_range": (_positive, "a finite number > 0"),
+}
+assert set(CHECKS) == set(KEYS)
+
+
 def parse(text: str) -> dict[str, Any] | None:
     """The configuration in ``text``, or None when it is not such a document (any other
-    ``config`` topic in a bag is simply not ours)."""
+    ``config`` topic in a bag is simply not ours); values of the wrong type or range left
+    out (:func:`parse_checked`)."""
+    return parse_checked(text)[0]
+
+
+def parse_checked(text: str) -> tuple[dict[str, Any] | None, list[str]]:
+    """(:func:`parse`'s result, one-line remarks on what was left out). A bag is untrusted
+    input: a value of the wrong type or range (:data:`CHECKS`) is left out, so the command
+    line or the default decides that setting, and the remark says which and why."""
     try:
         doc = json.loads(text)
-    except (ValueError, TypeError):
-        return None
+    except (ValueError, TypeError, RecursionError):
+        return None, []
     if not isinstance(doc, dict) or not isinstance(doc.get("singularity_monitor"), int):
-        return None
-    out: dict[str, Any] = {"robot": str(doc.get("robot", ""))}
+        return None, []
+    robot = doc.get("robot", "")
+    out: dict[str, Any] = {"robot": robot if isinstance(robot, str) else ""}
+    ignored: list[str] = []
     for key in KEYS:
-        if key in doc:
+        if key not in doc:
+            continue
+        ok, what = CHECKS[key]
+        try:
+            good = bool(ok(doc[key]))
+        except TypeError:  # an unhashable value tested against the choices
+            good = False
+        if good:
             out[key] = doc[key]
-    return out
+        else:
+            shown = json.dumps(doc[key])
+            shown = shown if len(shown) <= 40 else shown[:37] + "..."
+            ignored.append(f"the recorded {key} {shown} is not {what}: ignored")
+    return out, ignored

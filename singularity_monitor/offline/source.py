@@ -122,10 +122,12 @@ class BagSource:
                             key=lambda t: (t != "/singularity_monitor/config", t))
         for topic in candidates:
             for _t, _ty, _log, data in BagReader(self.bag).messages(topics=[topic]):
-                doc = run_config.parse(_string_data(data, self.bag))
+                doc, ignored = run_config.parse_checked(
+                    _string_data(data, self.bag, f"{topic} message"))
                 if doc is not None:
                     self.notes.append(f"settings not given on the command line are the "
                                       f"monitor's, recorded on {topic}")
+                    self.notes.extend(f"{topic}: {why}" for why in ignored)
                     return doc
                 break
         return None
@@ -340,16 +342,15 @@ def robot_description_text(data: bytes, bag) -> str:
     return _string_data(data, bag)
 
 
-def _string_data(data: bytes, bag: Path) -> str:
-    """std_msgs/String CDR -> text."""
+def _string_data(data: bytes, bag: Path, what: str = "robot_description message") -> str:
+    """std_msgs/String CDR -> text; ``what``: the message, as the error names it."""
     try:
         length = _U32.unpack_from(data, 4)[0]
         if data[1] != 1 or length == 0 or 8 + length > len(data):
             raise ValueError
         return data[8:7 + length].decode("utf-8")
     except (ValueError, struct.error, UnicodeDecodeError, IndexError):
-        raise ReplayError(f"{bag}: robot_description message is not a valid std_msgs/String") \
-            from None
+        raise ReplayError(f"{bag}: {what} is not a valid std_msgs/String") from None
 
 
 def _first_robot_description(bag: Path, topics) -> str | None:
