@@ -101,10 +101,53 @@ def test_last_joint_and_tool_location_are_unbounded_in_the_spatial_reference():
     assert d["joints"][-1]["margin"] is None
     assert all(v["margin"] is None and v["affects_jacobian"] is False
                for v in d["virtual_joints"] if v["after"] == chain.names[-1])
-    # In the end-effector reference the tool-frame error moves the tip: it does count.
+    # In the end-effector reference the tool-frame error moves the tip: it does count; the
+    # base translations are the ones that cannot change J_ee (they move the whole arm rigidly)
     res_ee = MarginModel(chain, MarginSettings(lambda_0=1e-6, reference="end_effector")).evaluate(q)
-    assert res_ee.virtual_affects.all()
+    base_t = [k for k, (after, axis) in enumerate(res_ee.virtual_names)
+              if after == "base" and axis.startswith("t")]
+    assert len(base_t) == 3
+    assert not res_ee.virtual_affects[base_t].any()
+    assert np.delete(res_ee.virtual_affects, base_t).all()
     assert np.abs(res_ee.virtual_dlambda[last]).max() > 1e-6
+
+
+@pytest.mark.parametrize("ref, rows", COMBOS)
+def test_affects_jacobian_is_the_certified_models_rule_and_sound(ref, rows):
+    """affects_jacobian (joints and virtual joints) is the certified model's one rule,
+    ``not cannot_change`` (K_e = 0), and it is sound: wherever it is False, moving that element
+    alone leaves J (the selected rows) unchanged - checked with an independent URDF walk
+    with the uncertainty chains written in. Review: the flag covered only the spatial tool
+    frame; base translations with end_effector and translations with rows = rotation were
+    flagged as changing J. (The converse need not hold: K_e is a bound, e.g. a translation
+    along the next joint's own axis moves nothing but has K_e > 0.)"""
+    from independent import IndependentArm
+
+    chain, _ = setup("pr2")
+    text, base, tip = arm_case("pr2")
+    ia = IndependentArm(text, base, tip, chain.locations)
+    model = MarginModel(chain, MarginSettings(lambda_0=1e-6, reference=ref, rows=rows))
+    flags = np.array([e.affects_jacobian for e in model.elements])
+    np.testing.assert_array_equal(flags, ~model.certifier.cannot_change)
+    keys = [e.key for e in model.elements]
+    expect_fixed = {("spatial", "full"): [chain.names[-1]] + [f"{chain.names[-1]}/{a}" for a in
+                                                             ("tx", "ty", "tz", "rx", "ry", "rz")],
+                    ("end_effector", "full"): ["base/tx", "base/ty", "base/tz"]}
+    if (ref, rows) in expect_fixed:
+        assert sorted(k for k, f in zip(keys, flags) if not f) == sorted(expect_fixed[ref, rows])
+    if rows == "rotation":  # no translation can change the rotation rows
+        assert not any(f for e, f in zip(model.elements, flags) if e.is_translation)
+    n, E = chain.n, len(model.elements)
+    r = ROW_INDICES[rows]
+    for q in random_configurations(chain, np.random.default_rng(17), 2):
+        J0 = ia.jacobian(q[None], None, ref)[0][r]
+        for e in np.flatnonzero(~flags):
+            for step in (0.3, -0.7):
+                d = np.zeros(E)
+                d[e] = step
+                J = ia.jacobian((q + d[:n])[None], d[n:][None], ref)[0][r]
+                assert np.abs(J - J0).max() < 1e-12, keys[e]
+    assert not flags.all()  # every accepted pair has elements that cannot change J
 
 
 def _one_sided(pa: PinArm, q: np.ndarray, rows: list[int], j: int, h: float) -> tuple[float, float]:

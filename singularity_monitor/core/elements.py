@@ -8,8 +8,12 @@ key, unit and whether it can change the Jacobian are decided here, once:
   or the joint the uncertainty chain follows, ``axis`` one of tx ty tz rx ry rz);
 * unit: ``m`` for prismatic joints and translation axes t*, ``rad`` otherwise (a margin, an
   exact margin and a certified radius are lengths or angles in that unit);
-* ``affects_jacobian``: False for a geometry error after the last joint with the spatial
-  reference (it moves only the tool frame, which no spatial twist depends on).
+* ``affects_jacobian``: False for an element that provably cannot change the Jacobian of the
+  selected rows, by the one rule K_e = 0 of :mod:`~singularity_monitor.core.constants`
+  (``ChainConstants.cannot_change``, set by MarginModel): with the spatial reference the last
+  joint and a geometry error after it (it moves only the tool frame, which no spatial twist
+  depends on), with the end-effector reference the base translations, with rows = rotation
+  every translation, ...
 """
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import Any
 
@@ -274,6 +274,8 @@ class MarginModel:
         self._lambda_0 = float(st.lambda_0)
         # A geometry error after the last joint moves only the tool frame: it cannot change the
         # spatial Jacobian (every twist is upstream of it), so its bound is meaningless there.
+        # (On a chain of real joints affects_jacobian is set below from the one rule,
+        # constants.cannot_change; this is the fallback for chains without certificates.)
         tool = {loc for loc in locations if chain.location_index(loc) == chain.n}
         spatial = st.reference == "spatial"
         self.elements: tuple[Element, ...] = tuple(
@@ -281,14 +283,10 @@ class MarginModel:
             + [Element.virtual(loc, axis, affects_jacobian=not (spatial and loc in tool))
                for loc in locations for axis in VIRTUAL_AXES])
         self.n_joints = int(self._real.sum())
-        self.joint_elements = self.elements[:self.n_joints]
-        self.virtual_elements = self.elements[self.n_joints:]
-        self.joint_names = tuple(e.key for e in self.joint_elements)
+        self.joint_names = tuple(e.key for e in self.elements[:self.n_joints])
         # (location, axis) of every virtual element, in the same order (both are str there)
         self.virtual_names = tuple((loc, axis) for loc in locations for axis in VIRTUAL_AXES)
-        self.virtual_keys = tuple(e.key for e in self.virtual_elements)
-        self.virtual_affects = np.array([e.affects_jacobian for e in self.virtual_elements],
-                                        dtype=bool)
+        self.virtual_keys = tuple(e.key for e in self.elements[self.n_joints:])
         #: physical units per kernel unit of each element: length_scale for the geometry
         #: translations (t* virtual joints), 1 for everything else; element outputs are
         #: converted with it (a length field times it, a per-length field divided by it)
@@ -305,6 +303,17 @@ class MarginModel:
         if bool(np.all(self.kernel_chain.is_real)):
             self.certifier = CertifiedModel(self, st.uncertainty)
             self._tick_args = self.certifier.tick_args()
+            # affects_jacobian by the one rule: K_e = 0 (constants.cannot_change) - the last
+            # joint and the tool frame with the spatial reference, base translations with the
+            # end-effector one, every translation with rows = rotation, ...
+            assert self.certifier.names == tuple(e.key for e in self.elements)
+            self.elements = tuple(replace(e, affects_jacobian=not bool(cannot))
+                                  for e, cannot in zip(self.elements,
+                                                       self.certifier.cannot_change))
+        self.joint_elements = self.elements[:self.n_joints]
+        self.virtual_elements = self.elements[self.n_joints:]
+        self.virtual_affects = np.array([e.affects_jacobian for e in self.virtual_elements],
+                                        dtype=bool)
         have = {"certified": self.certifier is not None,
                 "exact": self.certifier is not None and st.exact}
         self.fields = tuple(f for f in self.fields if f.needs is None or have[f.needs])
