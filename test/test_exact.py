@@ -245,3 +245,17 @@ def test_narrow_dip_missed_by_a_grid_is_found(model):
     plus, _ = ExactSolver(dip).joints(Q_NEAR, [j])
     assert abs(plus[0] - left) <= 1e-6
     assert lam_at(0.5 * (left + right)) < lam0
+
+
+def test_one_definition_of_the_exact_search_constants_and_element_keys(model):
+    """The exact search's tolerance and iteration cap are defined once (certified.EXACT_TOL /
+    EXACT_MAXIT, used by ExactSolver and CertifiedModel alike), and the certified model's
+    element names are the element keys every other consumer uses."""
+    from singularity_monitor.core import certified, exact
+    from singularity_monitor.core.certified import CertifiedModel
+
+    assert exact.TOL == certified.EXACT_TOL == 1e-10 and exact.MAXIT == certified.EXACT_MAXIT
+    cm = CertifiedModel(model)
+    solver = exact.ExactSolver(model)
+    assert (solver.tol, solver.maxit) == (cm.exact_tol, cm.exact_maxit)
+    assert cm.names == tuple(e.key for e in model.elements)

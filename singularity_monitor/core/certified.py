@@ -74,7 +74,7 @@ if TYPE_CHECKING:  # margins and exact import this module at run time
     from singularity_monitor.core.margins import MarginModel
 
 __all__ = ["BatchCertified", "Certified", "CertifiedModel", "ExactResult", "OUTCOMES",
-           "Uncertainty", "Witness", "EXACT_TOL", "WITNESS_STEPS", "box_outcome"]
+           "Uncertainty", "Witness", "EXACT_MAXIT", "EXACT_TOL", "WITNESS_STEPS", "box_outcome"]
 
 #: Outcome names by code (CERTIFIED.md §4): OUTCOMES[box_outcome(...)] - the one list every
 #: consumer (analyze, validate, the monitor's diagnostics) names them from.

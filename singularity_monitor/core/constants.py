@@ -49,13 +49,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from singularity_monitor.core.elements import VIRTUAL_AXES, virtual_key
 from singularity_monitor.errors import ModelError
 
 __all__ = ["ChainConstants", "ElementTable", "chain_constants", "element_table"]
-
-#: Virtual-joint axes of an uncertainty chain (same order as core.chain.VIRTUAL_AXES).
-_AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
-
 
 @dataclass(frozen=True)
 class ElementTable:
@@ -100,8 +97,8 @@ def element_table(chain, locations: Sequence[str]) -> ElementTable:
         fi = chain.location_index(loc)
         if not 0 <= fi <= n:
             raise ModelError(f"location {loc!r} is outside the chain")
-        for k, ax in enumerate(_AXES):
-            names.append(f"{loc}/{ax}")
+        for k, ax in enumerate(VIRTUAL_AXES):
+            names.append(virtual_key(loc, ax))
             key.append(7 * fi + k)
             rot.append(k >= 3)
             joint.append(-1)

@@ -25,16 +25,19 @@ import numpy as np
 
 from singularity_monitor.core import certified_kernels as CK
 from singularity_monitor.core import kinematics as K
-from singularity_monitor.core.chain import VIRTUAL_AXES
+from singularity_monitor.core.certified import EXACT_MAXIT as MAXIT
+from singularity_monitor.core.certified import EXACT_TOL as TOL
+from singularity_monitor.core.elements import VIRTUAL_AXES
 from singularity_monitor.core.margins import MarginModel
 from singularity_monitor.errors import ModelError
 
-__all__ = ["ExactMargins", "ExactSolver", "RANGE_ROT", "RANGE_TRANS", "TOL"]
+__all__ = ["ExactMargins", "ExactSolver", "MAXIT", "RANGE_ROT", "RANGE_TRANS", "TOL"]
 
 RANGE_ROT = math.pi   # rad
 RANGE_TRANS = 1.0     # m
-TOL = 1e-10           # width of the final bracket around the first crossing (rad or m)
-MAXIT = 20000         # certified steps per direction before a NaN (never reached in tests)
+# TOL (1e-10, the width of the final bracket around the first crossing, rad or m) and MAXIT
+# (certified steps per direction before a NaN, never reached in tests) are certified.EXACT_TOL
+# and certified.EXACT_MAXIT: one definition, which CertifiedModel's defaults use too
 
 
 @dataclass(frozen=True)
