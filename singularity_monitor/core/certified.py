@@ -22,7 +22,8 @@ Per element, three numbers (all in the element's unit):
   moving that element alone, searched both ways within +-pi (rotations) or
   +-``translation_range`` (translations, prismatic joints), by certified stepping polished to
   1e-10. ``inf`` = not reached within the range (``exact_not_reached`` is set); 0 = already
-  inside the singular region; NaN = unresolved (``exact_status`` says why; never seen in tests).
+  inside the singular region; NaN = unresolved (``ExactResult.status`` /
+  ``status_names()`` say why per direction; never seen in tests).
 * ``certified`` (§2): a radius within which lambda_min >= lambda_0 is guaranteed for that element
   alone: max(bound C, bound D'). 0 inside the region (or at it, within rounding); ``inf`` for an
   element that provably cannot change J (``cm.cannot_change``: K_e = 0 in constants.py, e.g. a

@@ -167,8 +167,11 @@ def _dprime_relaxed(h: float, delta: float, L: float, a: float, b: float, bk: np
 @_jit
 def _dprime_upper(delta: float, L: float, a: float, b0: float, b1: float, lam: np.ndarray,
                   lam0: float, sig1: float, sig2: float) -> float:
-    """No scale above this passes D': the root of its left side alone, capped where kappa
-    reaches 0.9 of its limit 1 - sqrt(lambda_0 / lambda_2) (the cap keeps d_k away from 0)."""
+    """The upper end of the D' search. Above the root of D''s left side alone (with b = b0 <=
+    b(s)) no scale passes D'; the result is that root, capped where kappa reaches 0.9 of its
+    limit 1 - sqrt(lambda_0 / lambda_2). The cap is a choice, not a property of D' (it keeps
+    d_k away from 0): scales between it and the limit may pass D' but are never returned, so
+    the search's result can be below the largest D' scale (safe: smaller)."""
     hi = 2.0 * delta / (L + math.sqrt(L * L + 4.0 * sig1 * b0 * delta))
     if lam.shape[0] > 1:
         if lam[1] <= 0.0:
@@ -236,7 +239,9 @@ def bound_dprime(delta: float, L: float, a: float, b0: float, b1: float, bk: np.
 def bound_dprime_bisect(delta: float, L: float, a: float, b0: float, b1: float, bk: np.ndarray,
                         lam: np.ndarray, lam0: float, steps: int) -> float:
     """Bound D' by bisection on :func:`dprime_holds` (CERTIFIED.md §2: left side falls, right
-    side grows with s). Returns the largest scale found to pass; used for the box."""
+    side grows with s). Returns the largest scale found to pass. A reference for the tests
+    (test_certified checks bound_dprime against it); neither the radii nor the box use it
+    (they use :func:`bound_dprime` and :func:`_radii`)."""
     if delta <= 0.0:
         return 0.0
     sig1 = math.sqrt(max(lam[0], 0.0))
