@@ -72,16 +72,21 @@ def fleet_options(args: argparse.Namespace):
     """FleetOptions from the parsed arguments: the model factory (the replay command's, with
     --chain) and the options that decide each bag's output."""
     from singularity_monitor.commands.replay import model_factory
+    from singularity_monitor.core.files import FileRefused, read_regular_file
+    from singularity_monitor.core.urdf import MAX_URDF_BYTES
     from singularity_monitor.offline.fleet import FleetOptions
 
     urdf_text = None
     if args.urdf is not None:
+        # a regular file of bounded size only, as load_urdf reads one: a FIFO would block,
+        # /dev/zero never end
         try:
-            with open(args.urdf, encoding="utf-8") as fh:
-                urdf_text = fh.read()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise UsageError(f"cannot read URDF {args.urdf}: "
-                             f"{getattr(exc, 'strerror', None) or exc}") from None
+            urdf_text = read_regular_file(args.urdf, MAX_URDF_BYTES, "URDF").decode("utf-8")
+        except FileRefused as exc:
+            raise UsageError(str(exc)) from None
+        except UnicodeDecodeError as exc:
+            raise UsageError(f"cannot read URDF {args.urdf}: not UTF-8 text ({exc.reason} at "
+                             f"byte {exc.start})") from None
     chains = _chains(args.chain)
     # every model option of the command line (add_model_arguments), whatever it grows to
     model_options = {k: v for k, v in vars(args).items()
