@@ -102,6 +102,38 @@ def test_demo_bad_input_is_one_line(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.parametrize("kind", ["fifo", "device", "too large"])
+def test_demo_urdf_must_be_a_bounded_regular_file(tmp_path, kind):
+    """Before: --urdf was read with read_text(): a FIFO blocked the command forever and
+    /dev/zero grew memory without end. Now one line, exit 2, at once."""
+    from singularity_monitor.core.urdf import MAX_URDF_BYTES
+
+    if kind == "fifo":
+        path = tmp_path / "urdf.fifo"
+        os.mkfifo(path)
+    elif kind == "device":
+        path = "/dev/zero"
+    else:
+        path = tmp_path / "big.urdf"
+        with open(path, "wb") as f:
+            f.truncate(MAX_URDF_BYTES + 1)  # sparse: no disk used
+    proc = _run("--out", str(tmp_path / "x"), "--urdf", str(path), "--base", "a", "--tip", "b",
+                timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "--urdf" in proc.stderr, proc.stderr
+    assert {"fifo": "FIFO", "device": "character device", "too large": "limit"}[kind] \
+        in proc.stderr
+
+
+def test_demo_bad_ros_args_are_one_line(tmp_path):
+    """Before: the demo initialised its Context itself, so rcl's own ERROR line came out too
+    (two lines for one bad remapping rule)."""
+    proc = _run("--out", str(tmp_path / "x"), "--ros-args", "-r", "bad rule", timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "bad --ros-args" in proc.stderr, \
+        proc.stderr
+
+
 def test_demo_with_the_papers_joint_offset_reports_the_singular_ticks(tmp_path):
     """delta theta_4 = 0.1 rad (the paper's Fig. 9 experiment): the table's count of ticks in
     the singular region equals the recorded lambda_min values below lambda_0 (read back with

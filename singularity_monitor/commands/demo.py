@@ -35,24 +35,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from singularity_monitor.ros.demo import DEFAULT_OUT, format_table, run_demo
-    from singularity_monitor.ros.spin import StopRequest, check_params_files
+    from singularity_monitor.ros.spin import StopRequest
 
     arm: dict[str, str] = {}
     if args.urdf is not None:
         if not (args.base and args.tip):
             raise UsageError("--urdf needs --base and --tip (the chain to trace)")
-        from singularity_monitor.core.urdf import load_urdf
+        from singularity_monitor.core.files import FileRefused, read_regular_file
+        from singularity_monitor.core.urdf import MAX_URDF_BYTES, load_urdf
 
+        # a regular file of bounded size only: a FIFO would block, /dev/zero never end
         try:
-            arm["robot_description"] = args.urdf.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise UsageError(f"--urdf {args.urdf}: cannot read it ({exc})") from None
+            data = read_regular_file(args.urdf, MAX_URDF_BYTES, "URDF")
+            arm["robot_description"] = data.decode("utf-8")
+        except FileRefused as exc:
+            raise UsageError(f"--urdf: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise UsageError(f"--urdf {args.urdf}: not UTF-8 text ({exc.reason} at byte "
+                             f"{exc.start})") from None
         load_urdf(arm["robot_description"]).chain(args.base, args.tip)  # one line if unusable
         arm.update(base_link=args.base, tip_link=args.tip)
     elif args.base or args.tip:
         raise UsageError("--base and --tip go with --urdf")
     try:
-        check_params_files(args.ros_args)
         with StopRequest() as stop:  # SIGINT/SIGTERM: stop stepping, record, finalise
             result = run_demo(args.out or DEFAULT_OUT, duration=args.duration,
                               period_fraction=args.period_fraction, ros_args=args.ros_args,

@@ -119,6 +119,7 @@ def run_demo(out: Path = DEFAULT_OUT, duration: float | None = None,
     from singularity_monitor.data.bag import BagError, BagWriter
     from singularity_monitor.ros.monitor import MonitorNode
     from singularity_monitor.ros.recorder import Recorder
+    from singularity_monitor.ros.spin import init_context
     from singularity_monitor.ros.tracer import TracerNode
 
     if not (math.isfinite(period_fraction) and period_fraction > 0):
@@ -128,12 +129,8 @@ def run_demo(out: Path = DEFAULT_OUT, duration: float | None = None,
     from singularity_monitor.core.kinematics import warm_up
 
     warm_up()  # compile before rclpy owns SIGINT: a first-run Ctrl-C is then not lost
-    context = rclpy.Context()
-    try:
-        rclpy.init(args=["demo"] + list(ros_args), context=context)
-    except Exception as exc:  # noqa: BLE001 - rcl argument errors
-        raise ValueError(f"bad --ros-args: {str(exc).splitlines()[0] if str(exc) else exc!r}") \
-            from None
+    # the commands' one way in: params files checked, rcl's own refusal line held back
+    context = init_context("demo", ros_args)
     nodes = []
     recorder = None
     try:
