@@ -238,6 +238,31 @@ def test_box_unsafe_with_witness_rechecked(urdf_text):
         s.close()
 
 
+def test_a_witness_of_the_previous_window_makes_no_window_unsafe(urdf_text):
+    """Before: the box status used the slow thread's latest witness whatever its age, so a
+    window whose ticks were all certified reported 'unsafe' from a witness of the window
+    before (until the slow thread caught up). The slow thread is stopped after the first
+    window, so the only result at hand is the earlier one."""
+    near = list(Q_OK)
+    near[3] = -0.72  # lambda_min 0.01007, just outside D: 0.005 rad errors can reach it
+    s = MonitorState(MonitorConfig(base_link=BASE, tip_link=TIP, joint_uncertainty=0.005,
+                                   exact_rate=200.0), node_name="mon")
+    try:
+        assert s.set_robot_description(urdf_text) is None
+        m = s.on_joint_state(names(s), near, now=0.0)
+        assert int(m["box_outcome"]) == 1
+        assert _wait_slow(s).witness is not None
+        assert by_name(s.take_statuses(now=0.1))["uncertainty box"].level == D.ERROR
+        s.slow.stop()  # no newer result: the one at hand is of the previous window
+        m = s.on_joint_state(names(s), Q_OK, now=0.15)
+        assert int(m["box_outcome"]) == 0 and s.slow.result().witness is not None
+        box = by_name(s.take_statuses(now=0.2))["uncertainty box"]
+        assert box.level == D.OK and box.value("outcome") == "certified", box.message
+        assert "witness_lambda_min" not in box.as_dict()
+    finally:
+        s.close()
+
+
 def test_exact_keys_come_from_the_slow_thread(urdf_text):
     s = MonitorState(MonitorConfig(base_link=BASE, tip_link=TIP, exact_rate=200.0),
                      node_name="mon")

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from singularity_monitor.core.certified import OUTCOMES
 from singularity_monitor.core.elements import Element
 from singularity_monitor.core.extremes import bottleneck
 from singularity_monitor.core.schema import OutputField
@@ -161,11 +162,9 @@ def margins_status(node_name: str, task: str, hardware_id: str, elements: Sequen
     return Status(OK, full, message, hardware_id, tuple(values))
 
 
-_OUTCOMES = ("certified", "not_certified", "unsafe")
-
-
 def box_status(node_name: str, hardware_id: str, model, *, latest: float | None,
-               window_min: float, worst: int, ticks: int, slow, now: float) -> Status:
+               window_min: float, worst: int, ticks: int, slow, now: float,
+               window_began: float | None = None) -> Status:
     """``uncertainty box``: every stated error at once (CERTIFIED.md §4).
 
     OK (``certified``): every tick of the window had a certified scale >= 1, i.e. lambda_min
@@ -173,15 +172,19 @@ def box_status(node_name: str, hardware_id: str, model, *, latest: float | None,
     uncertainties. ERROR (``unsafe``): a tick was inside the region, or the slow thread's
     witness search found a point of the box inside it (``witness_*`` keys: the errors and
     lambda_min there, re-evaluated with the real kinematics). WARN (``not_certified``):
-    neither. Keys: ``certified_scale`` (latest), ``window_min_scale``, ``outcome``,
+    neither. A slow result of a tick submitted before ``window_began`` (monotonic s, the
+    slow thread's clock) is ignored: a witness of the previous window makes no window unsafe.
+    Keys: ``certified_scale`` (latest), ``window_min_scale``, ``outcome``,
     ``witness_lambda_min``, ``witness_age_s``, ``witness`` (element=error pairs), ``reason``.
     """
     full = status_name(node_name, UNCERTAINTY_BOX)
+    if slow is not None and window_began is not None and slow.submitted_at < window_began:
+        slow = None  # a tick of an earlier window: it says nothing of this one
     witness = slow.witness if slow is not None else None
     outcome = max(worst, 2 if witness is not None else worst)
     values = [("certified_scale", "" if latest is None else fmt(latest)),
               ("window_min_scale", fmt(window_min) if ticks else ""),
-              ("outcome", _OUTCOMES[outcome] if outcome >= 0 else ""),
+              ("outcome", OUTCOMES[outcome] if outcome >= 0 else ""),
               ("reason", clean(model.certifier.box_reason or ""))]
     if witness is not None:
         errors = np.concatenate([witness.joints, witness.virtual_joints])

@@ -25,6 +25,7 @@ a message with no chain joint changes nothing and is no tick.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -137,6 +138,8 @@ class MonitorState:
         self._known_by_name: dict[str, float] = {}
         #: exact margins and the box witness of the latest tick, on a thread of their own
         self.slow = SlowMargins(self.config.exact_rate)
+        #: when the window began, by the slow thread's clock (its results are compared to it)
+        self._window_began = time.monotonic()
         self._install(None)
 
     # -- model -------------------------------------------------------------------------------
@@ -225,6 +228,7 @@ class MonitorState:
             self._merger.seed(self._known_by_name)
         self.window = _Window(len(model.elements) if model is not None else 0, PRIMARY,
                               model is not None and model.certifier is not None)
+        self._window_began = time.monotonic()
         self.health.track_joints(len(names))
         self._name_cache = CDR.NameCache(names)
         self.latest = None
@@ -399,7 +403,7 @@ class MonitorState:
                 statuses.append(D.box_status(
                     node, hw, model, latest=None if m is None else float(m["certified_scale"]),
                     window_min=w.scale_min, worst=w.outcome_worst, ticks=w.ticks, slow=slow,
-                    now=now))
+                    now=now, window_began=self._window_began))
         else:
             # The documented lambda_min keys are always there, so dashboards need no special case.
             keys = (("lambda_min", ""), ("lambda_0", D.fmt(self.config.lambda_0)),
@@ -436,6 +440,7 @@ class MonitorState:
                               status.values + (("notes", notes),))
         statuses.append(status)
         w.reset()
+        self._window_began = time.monotonic()
         health.reset()
         return statuses
 

@@ -32,15 +32,15 @@ class SlowResult:
     exact: np.ndarray | None
     witness: Any  # core.certified.Witness or None
     error: str | None = None
+    submitted_at: float = 0.0  # monotonic seconds: when the tick of ``q`` handed it over
 
 
 class SlowMargins:
     """Exact margins and the witness search of the latest tick, at ``rate`` Hz (0: off)."""
 
-    def __init__(self, rate: float, exact: bool = True, witness: bool = True):
+    def __init__(self, rate: float):
         self.rate = float(rate)
-        self.exact, self.witness = exact, witness
-        self._latest: tuple | None = None  # (model, q, outcome) of the latest tick
+        self._latest: tuple | None = None  # (model, q, outcome, submitted_at) of the latest tick
         self._result: SlowResult | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -55,7 +55,7 @@ class SlowMargins:
         """The latest tick (called by the tick thread; cheap)."""
         if self._thread is None:
             return
-        self._latest = (model, np.array(q, dtype=float), int(outcome))
+        self._latest = (model, np.array(q, dtype=float), int(outcome), time.monotonic())
         self._wake.set()
 
     def result(self) -> SlowResult | None:
@@ -68,19 +68,22 @@ class SlowMargins:
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout)
 
-    def compute(self, model, q: np.ndarray, outcome: int) -> SlowResult:
+    def compute(self, model, q: np.ndarray, outcome: int,
+                submitted_at: float | None = None) -> SlowResult:
         """The expensive numbers of one configuration (also usable without the thread)."""
         exact = witness = None
         error = None
         try:
-            if self.exact and model.certifier is not None:
+            if model.certifier is not None:
                 exact = model.certifier.exact(q).value
-            if self.witness and outcome == 1 and model.certifier is not None \
+            if outcome == 1 and model.certifier is not None \
                     and np.any(model.certifier.weights > 0):
                 witness = model.witness(q)
         except Exception as exc:  # noqa: BLE001 - reported on the statuses, never raised
             error = one_line(exc)
-        return SlowResult(model, q, time.monotonic(), exact, witness, error)
+        now = time.monotonic()
+        return SlowResult(model, q, now, exact, witness, error,
+                          now if submitted_at is None else submitted_at)
 
     def _run(self) -> None:
         period = 1.0 / self.rate
