@@ -949,3 +949,86 @@ def test_published_certificates_hold_at_a_repeated_lambda_min(ref, scale):
     for q1 in rng.normal(0.0, 1e-6, (3, 6)):
         total += _attack_published(model, ia, ref, "full", scale, q1, weights, rng, lam0)
     assert total > 1000
+
+
+# ----------------------------------------------------------------------------------------------
+# The two implementations of the single-element radius, and the exact search's fallback
+
+
+@pytest.mark.parametrize("name,ref,rows", [("pr2", "spatial", "full"),
+                                           ("generated", "end_effector", "full"),
+                                           ("generated", "end_effector", "translation"),
+                                           ("kinova", "spatial", "rotation")])
+def test_single_radius_equals_the_vectorised_radii(name, ref, rows):
+    """certified_kernels keeps two copies of max(C, D') for one element: _radii (the tick's
+    vectorised loops, _relaxed_lane) and _single_radius (_single_relaxed; the exact search's
+    fallback steps by it). Kept apart for speed (docs/design.md): they must agree."""
+    from singularity_monitor.core import certified_kernels as CK
+
+    cm, lam0, qs = case(name, ref, rows)
+    chain, _ = arm(name)
+    more = np.vstack([qs, random_configurations(chain, _rng("single", name, ref, rows), 12)])
+    compared = 0
+    for q in more:
+        res = cm.evaluate(q, exact=False, witness=False)
+        eq = cm.element_quantities(q)
+        lam = eq["eigenvalues"]
+        delta = lam[0] - lam0 - CK.SAFETY * max(1.0, abs(lam[-1]))
+        if delta <= 0:
+            continue
+        rho = math.sqrt(lam0 + delta) - math.sqrt(lam0)
+        spec, inv = np.empty(9), np.empty(len(lam))
+        CK._spectrum(lam, lam0, spec, inv)
+        for e in np.flatnonzero(~cm.cannot_change):
+            r1 = CK._single_radius(delta, rho, spec, inv, eq["dlambda"][e], eq["frobenius"][e],
+                                   eq["n_path"][e], np.ascontiguousarray(eq["b"][e]))
+            assert r1 == pytest.approx(res.certified[e], rel=1e-12, abs=0), cm.names[e]
+            compared += 1
+    assert compared >= 100
+
+
+@pytest.mark.parametrize("name,ref,rows", [("pr2", "spatial", "full"),
+                                           ("generated", "end_effector", "full")])
+def test_exact_fallback_finds_the_same_crossings(name, ref, rows):
+    """_exact_direction_certified (the exact search's fallback, reached only when the
+    interpolant disagrees with the direct determinant, i.e. never in the other tests), run
+    directly on every joint both ways: the main search's margins (to a few tol, never above),
+    and each is a crossing of the independent lambda_min (above lambda_0 on a dense scan
+    before it, below just after it)."""
+    from singularity_monitor.core import certified_kernels as CK
+    from singularity_monitor.core import kinematics as K
+
+    cm, lam0, qs = case(name, ref, rows)
+    chain, ia = arm(name)
+    twists, frames0, tip0, prismatic, real = K.chain_arrays(cm.chain)
+    rows_i = np.array(K.ROWS[rows], dtype=np.int64)
+    refc = K.REFERENCES[ref]
+    n = chain.n
+    found = 0
+    for q in qs[:3]:
+        ex = cm.exact(q)
+        jac, frames, tip = np.empty((6, n)), np.empty((n + 1, 4, 4)), np.empty((4, 4))
+        K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
+        p0 = tip[:3, 3].copy()
+        for c in range(n):
+            rng_c = cm.uncertainty.translation_range if prismatic[c] else math.pi
+            for sign, main in ((1.0, ex.plus[c]), (-1.0, ex.minus[c])):
+                val, status, _ = CK._exact_direction_certified(
+                    jac, p0, np.ascontiguousarray(jac[:, c]), c + 1, bool(prismatic[c]), sign,
+                    refc, rows_i, lam0, rng_c, cm.exact_tol, cm.exact_maxit, 0.0)
+                if math.isinf(main):
+                    assert math.isinf(val) and status == CK.EXACT_NOT_REACHED
+                    continue
+                # within a few tol of the main search's crossing and never beyond it; a crossing
+                # where lambda_min falls slowly can end as a "touch" (within SAFETY of lambda_0
+                # at a point the certified step cannot leave), its value 1e-10 short of it
+                assert status in (CK.EXACT_FOUND, CK.EXACT_TOUCH)
+                assert main - 1e-8 <= val <= main + 1e-9
+                d = np.zeros((402, n))
+                d[:400, c] = sign * np.linspace(0.0, val - 1e-7, 400)
+                d[400, c] = sign * (val + 1e-7)
+                d[401, c] = sign * (val + 1e-4)
+                lam = ia.lambda_min(q + d, None, ref, rows)
+                assert np.all(lam[:400] > lam0) and min(lam[400], lam[401]) < lam0
+                found += 1
+    assert found >= 5
