@@ -23,5 +23,5 @@
     exact_rate: 10.0              # Hz, exact margins and box witness on their own thread
     publish_period: 1.0       # s, /diagnostics period
     stale_timeout: 1.0        # s, inputs STALE without complete joint_states for this long
-    input_lag_warning: 0.1    # s, inputs WARN when a message waits this long to be processed
+    input_lag_warning: 0.1    # s, inputs WARN when a message is processed this late (local clock)
     limit_tolerance: 0.05     # rad or m, inputs WARN for positions this far beyond a URDF limit

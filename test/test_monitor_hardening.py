@@ -230,6 +230,31 @@ def test_input_lag_warns(state):
     assert _inputs(state).level == D.OK
 
 
+def test_input_lag_ignores_another_hosts_clock_skew():
+    """Before: the lag was local time.time_ns() minus the publisher's source timestamp, so a
+    publisher whose clock ran 0.5 s behind ours left inputs WARN ('input lagging') forever.
+    The node's InputLag uses only local-clock differences."""
+    from singularity_monitor.live.input_health import InputLag
+
+    ms = 1_000_000
+    for skew in (500 * ms, -3000 * ms):  # the publisher's clock behind, then ahead of ours
+        lag = InputLag()
+        t = 1_700_000_000_000_000_000
+        for k in range(1000):  # 1 kHz, 0.2 ms latency, processed at once
+            now = t + k * ms
+            info = {"source_timestamp": now - skew - ms // 5, "received_timestamp": now}
+            assert lag(info, now, True) < 0.001
+            assert lag({"source_timestamp": now - skew - ms // 5}, now, True) < 0.001
+        # the process stopped 2 s (the middleware too: received late, just before now)
+        now = t + 3000 * ms
+        info = {"source_timestamp": now - 2000 * ms - skew, "received_timestamp": now - ms}
+        assert lag(info, now, True) == pytest.approx(2.0, abs=0.05)
+        # several publishers (several clocks): the receipt alone
+        assert lag(info, now, False) == pytest.approx(0.001)
+        assert lag({"source_timestamp": now - skew}, now, False) is None
+    assert InputLag()(None, 0, True) is None
+
+
 # -- 11: positions far outside the limits --------------------------------------------------
 
 def test_positions_far_beyond_the_limits_warn_and_non_physical_ones_are_refused(state):

@@ -3,9 +3,9 @@
 Everything a publisher can do wrong is counted here, with bounded memory and bounded text:
 messages rejected (by reason, at most :data:`MAX_REASONS` distinct reasons kept), messages that
 do not decode, messages lost (gaps in the publisher's sequence numbers while one publisher is
-matched, and the middleware's message-lost events), input lag (how long after its receipt a
-message was processed) and bursts (messages queued at one wake-up), positions outside the URDF
-limits, and failures of the margins kernel.
+matched, and the middleware's message-lost events), input lag (:class:`InputLag`: how late a
+message was processed, by the local clock only) and bursts (messages queued at one wake-up),
+positions outside the URDF limits, and failures of the margins kernel.
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ import numpy as np
 
 from singularity_monitor.live.text import clean
 
-__all__ = ["InputHealth", "MAX_REASONS"]
+__all__ = ["InputHealth", "InputLag", "MAX_REASONS"]
 
 #: Distinct rejection reasons kept per window (the rest are counted together).
 MAX_REASONS = 8
@@ -31,6 +31,48 @@ def _widen(q, lo, hi):
             lo[k] = q[k]
         if q[k] > hi[k]:
             hi[k] = q[k]
+
+
+class InputLag:
+    """How late a message is processed, in seconds, immune to the skew between the
+    publisher's clock and ours (another host's clock 0.1 s off must not read as lag).
+
+    * From the receipt: ``now - received_timestamp``, both by the local clock (the rmw stamps
+      a message when it arrives); this shows a flood or an overloaded tick thread.
+    * From the send time, while exactly one publisher is matched: ``now - source_timestamp``
+      is the clock offset plus the latency plus the lag; its running minimum (rising by at
+      most :data:`LEAK` s per s, so a slowly drifting clock is followed) estimates offset +
+      latency, and what exceeds it is lag. This shows a stall of the whole process too (the
+      middleware's threads stop as well, so messages are stamped received late).
+
+    The lag is the larger of the two (either alone when only one is known)."""
+
+    #: how fast the estimated clock offset may rise (s per s): a drift of the publisher's
+    #: clock up to 1 % is followed, a stall of a few seconds still shows in full
+    LEAK = 0.01
+
+    def __init__(self) -> None:
+        self._offset: float | None = None
+        self._at = 0.0
+
+    def __call__(self, info, now_ns: int, one_publisher: bool) -> float | None:
+        """The lag of a message with middleware ``info`` processed at ``now_ns`` (wall clock,
+        ns); None when the info gives no time."""
+        if not isinstance(info, dict):
+            return None
+        received, sent = info.get("received_timestamp"), info.get("source_timestamp")
+        lag = (now_ns - received) * 1e-9 if received else None
+        if not (sent and one_publisher):
+            self._offset = None  # several publishers (several clocks): learn again later
+            return lag
+        now, offset = now_ns * 1e-9, (now_ns - sent) * 1e-9
+        if self._offset is None or offset < self._offset + self.LEAK * (now - self._at):
+            self._offset = offset
+        else:
+            self._offset += self.LEAK * (now - self._at)
+        self._at = now
+        late = offset - self._offset
+        return late if lag is None else max(lag, late)
 
 
 @dataclass

@@ -71,7 +71,11 @@ class MonitorConfig(ParamConfig):
     stale_timeout: float = param(1.0, "inputs STALE when no complete joint_states for this "
                                  "long", unit="s", lower=0.001, upper=3600.0)
     input_lag_warning: float = param(0.1, "inputs WARN when a joint_states message is processed "
-                                     "this long after its receipt (a flood or overload)",
+                                     "this long after its receipt, or (one publisher) this "
+                                     "much later than its send time and the publisher's "
+                                     "clock offset allow (a flood, an overload, a stall); "
+                                     "by the local clock only, so another host's clock skew "
+                                     "is no lag",
                                      unit="s", lower=0.0, lower_open=True, upper=3600.0)
     limit_tolerance: float = param(0.05, "inputs WARN when a position is beyond its URDF limit "
                                    "by more than this", unit="rad or m", lower=0.0, upper=1e6)

@@ -48,6 +48,7 @@ from std_msgs.msg import Float64, String
 from singularity_monitor.data import joint_state_cdr as JS
 from singularity_monitor.errors import ConfigError
 from singularity_monitor.live.diagnostics import Status
+from singularity_monitor.live.input_health import InputLag
 from singularity_monitor.live.monitor_config import (
     DEFAULT_NODE_NAME,
     MODEL_PARAMETERS,
@@ -106,6 +107,7 @@ class MonitorNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                Q.DIAGNOSTICS_QOS)
         self._lambda_out = CdrFloat64Out()
+        self._input_lag = InputLag()
         # Compile (or load from numba's cache) the merge and margins kernels now: on a fresh
         # install a first-message compile takes seconds, and joint_states would overflow.
         warm_up_monitor()
@@ -260,14 +262,11 @@ class MonitorNode(Node):
         the middleware's message info (send and receipt times, publisher sequence number);
         ``burst``:
         how many messages this wake-up took."""
-        # lag: from the publisher's send time (DDS source timestamp, wall clock), else from the
-        # receipt; a stalled process receives late, so the send time is what shows the stall
-        sent = (info.get("source_timestamp") or info.get("received_timestamp")) \
-            if isinstance(info, dict) else None
-        lag = (time.time_ns() - sent) * 1e-9 if sent else None
         seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
         with self._lock:
             state = self.state
+            # by the local clock only: the publisher's may be another host's (InputLag)
+            lag = self._input_lag(info, time.time_ns(), state.health.publishers == 1)
             state.health.burst(burst)
             m = state.on_raw_joint_state(raw, time.monotonic(), lag_s=lag, seq=seq,
                                          fallback=_rclpy_decode)
