@@ -35,7 +35,7 @@ UR5_JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist
 PANDA_JOINTS = [f"panda_joint{k}" for k in range(1, 8)]
 CHAINS = ["--chain", f"panda={PANDA.base},{PANDA.tip}", "--chain", f"ur5={UR5.base},{UR5.tip}"]
 MAX_TICKS = 1000
-IGNORED = ("files", "plot_decimation", "fleet", "uncertainty")  # outputs and inputs, not results
+IGNORED = ("files", "plot_decimation", "fleet")  # outputs and inputs, not results
 
 
 @pytest.fixture(scope="module")
@@ -218,6 +218,10 @@ def test_fleet_summary_rows(fleet, refs):
         assert float(csv_rows[url]["bottleneck_geometry_margin"]) == \
             s["bottleneck_virtual_joint"]["margin"]
         assert (r["base_link"], r["tip_link"]) == (s["base_link"], s["tip_link"])
+        box = s["box"]  # no uncertainty stated: every tick certified, the scale unbounded
+        assert (r["box_certified_ticks"], r["box_not_certified_ticks"], r["box_unsafe_ticks"]) \
+            == tuple(box["outcome_counts"][k] for k in ("certified", "not_certified", "unsafe"))
+        assert r["min_certified_scale"] == box["min_certified_scale"]
     assert {pq_rows[u]["robot"] for u in inputs if not pq_rows[u]["error"]} == \
         {"pr2_left_arm", "panda", "ur5"}
     junk = pq_rows[inputs[5]]

@@ -7,8 +7,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
-from fast_bags import joint_states_bag, smooth_q
+from fast_bags import joint_states_bag, pr2_q, smooth_q
 from robots import pr2_arm_text
 from test_replay import PR2_JOINTS
 
@@ -79,7 +80,7 @@ def test_an_interrupted_other_configuration_is_not_served_as_current(small_bag, 
 # ---------------------------------------------------------------------------------------------
 # damage between chunks: what a split bag reports must be what single replay reports
 
-IGNORED = ("files", "plot_decimation", "fleet", "uncertainty")  # outputs and inputs
+IGNORED = ("files", "plot_decimation", "fleet")  # outputs and inputs, not results
 
 
 def replay_summary(bag: Path, out: Path) -> dict:
@@ -107,8 +108,10 @@ def _message_index_after_a_middle_chunk(bag: Path) -> tuple[Path, int]:
 @pytest.fixture(scope="module")
 def split_bag(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("split")
-    return joint_states_bag(d / "arm", pr2_arm_text(), PR2_JOINTS, 3000, smooth_q(7, 5),
-                            chunk_size=8192)
+    # 30 s outside the singular region: with 0.01 rad per joint the box is certified at 1159
+    # ticks, not at the other 1841
+    return joint_states_bag(d / "arm", pr2_arm_text(), PR2_JOINTS, 3000, pr2_q(),
+                            period_ns=10_000_000, chunk_size=8192)
 
 
 @pytest.mark.parametrize("damage", ["length", "opcode"])
@@ -151,3 +154,42 @@ def test_an_intact_bag_is_still_split(split_bag, tmp_path):
     assert got["fleet"]["ranges"] == len(plan.ranges)
     assert {k: v for k, v in got.items() if k not in IGNORED} == \
         {k: v for k, v in ref.items() if k not in IGNORED}
+
+
+def test_certified_box_outcomes_per_bag_and_in_the_fleet_row(split_bag, tmp_path):
+    """With stated uncertainties the box is certified at some ticks, not at others: replay's
+    summary.json counts them as its margins.parquet's box_outcome column says (numpy), with
+    the smallest certified_scale and its tick; the split fleet bag's summary.json is the same,
+    and its fleet row carries the counts and the smallest scale."""
+    import pyarrow.parquet as pq
+
+    from singularity_monitor.commands.main import main
+
+    args = ["--joint-uncertainty", "0.01"]
+    ref_dir = tmp_path / "ref"
+    assert main(["replay", str(split_bag), "--out", str(ref_dir), "--no-plots", *args]) == 0
+    ref = json.loads((ref_dir / "summary.json").read_text())
+    table = pq.read_table(ref_dir / "margins.parquet")
+    outcome = table["box_outcome"].to_numpy()
+    scale = table["certified_scale"].to_numpy()
+    counts = {"certified": int((outcome == 0).sum()), "not_certified": int((outcome == 1).sum()),
+              "unsafe": int((outcome == 2).sum())}
+    assert counts["certified"] > 0 and counts["not_certified"] > 0  # the case is not trivial
+    box = ref["box"]
+    assert box["stated"] is True and box["outcome_counts"] == counts
+    assert box["min_certified_scale"] == float(scale.min()) and not np.isnan(scale).any()
+    assert box["min_at_tick"] == int(np.argmin(scale))
+    assert ref["uncertainty"]["joint"] == 0.01 and ref["uncertainty"]["translation"] is None
+
+    out = tmp_path / "fleet"
+    plan, res = run_bag(str(split_bag), out, options(["--max-ticks", "500", *args]))
+    assert plan.ranges is not None and len(plan.ranges) >= 5  # merged from the ranges
+    got = json.loads((out / "bags" / plan.bag_id / "summary.json").read_text())
+    assert {k: v for k, v in got.items() if k not in IGNORED} == \
+        {k: v for k, v in ref.items() if k not in IGNORED}
+    row = res["row"]
+    assert (row["box_certified_ticks"], row["box_not_certified_ticks"],
+            row["box_unsafe_ticks"]) == (counts["certified"], counts["not_certified"],
+                                         counts["unsafe"])
+    assert row["min_certified_scale"] == float(scale.min())
+    assert row["min_certified_scale_t"] == box["min_at_t"]

@@ -2,7 +2,10 @@
 
 :class:`RunStats` folds blocks of ticks into counts and running minima (lambda_min over every
 tick; each summary field of the schema per element over the ticks outside the singular region,
-where the bottleneck is sought: :mod:`singularity_monitor.core.extremes`). Two RunStats of
+where the bottleneck is sought: :mod:`singularity_monitor.core.extremes`; the uncertainty box's
+outcome per tick, counted, and its smallest certified scale, NaN (no certificate) counting as
+the smallest, as validate counts them, without validate's witness search: ``unsafe`` here is
+the nominal configuration inside the region). Two RunStats of
 consecutive stretches of one bag merge exactly into the RunStats of the whole
 (:meth:`RunStats.merge`), which is how a bag split into chunk ranges is summarised.
 """
@@ -13,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from singularity_monitor.core.certified import OUTCOMES
 from singularity_monitor.core.extremes import RunningMin, bottleneck
 from singularity_monitor.core.margins import BatchMargins, MarginModel
 from singularity_monitor.core.schema import OutputField
@@ -38,6 +42,14 @@ class RunStats:
         self.elements = RunningMin(len(model.elements) * len(self.fields))
         self.first_ns: tuple[int, int] | None = None  # (log, stamp) of the first tick
         self.last_ns: tuple[int, int] | None = None
+        # the uncertainty box per tick (schema fields certified_scale, box_outcome): outcome
+        # counts (OUTCOMES order) and the smallest scale (NaN, no certificate, the worst)
+        names = {f.name for f in model.fields}
+        self.box = {"certified_scale", "box_outcome"} <= names
+        cert = getattr(model, "certifier", None)
+        self.box_stated = bool(cert is not None and np.any(cert.weights > 0))
+        self.box_counts = np.zeros(len(OUTCOMES), dtype=np.int64)
+        self.scale = RunningMin(1)
 
     def add(self, log_ns: np.ndarray, stamp_ns: np.ndarray, res: BatchMargins) -> None:
         """Fold in a block of ticks (their times and margins)."""
@@ -51,6 +63,12 @@ class RunStats:
             self.elements.update(values, self.ticks, log_ns, stamp_ns, keep=outside)
         self.singular_ticks += int((~outside).sum())
         self.repeated_ticks += int(res.repeated.sum())
+        if self.box:
+            outcome = np.asarray(res["box_outcome"], dtype=np.int64)
+            self.box_counts += np.bincount(outcome, minlength=len(OUTCOMES))[:len(OUTCOMES)]
+            scale = np.asarray(res["certified_scale"], dtype=np.float64)
+            self.scale.update(np.where(np.isnan(scale), -np.inf, scale)[:, None], self.ticks,
+                              log_ns, stamp_ns)
         if self.first_ns is None:
             self.first_ns = (int(log_ns[0]), int(stamp_ns[0]))
         self.last_ns = (int(log_ns[-1]), int(stamp_ns[-1]))
@@ -62,6 +80,8 @@ class RunStats:
         self.elements.merge(later.elements, self.ticks)
         self.singular_ticks += later.singular_ticks
         self.repeated_ticks += later.repeated_ticks
+        self.box_counts += later.box_counts
+        self.scale.merge(later.scale, self.ticks)
         if self.first_ns is None:
             self.first_ns = later.first_ns
         if later.last_ns is not None:
@@ -113,12 +133,22 @@ class RunStats:
         if self.first_ns is not None and self.last_ns is not None:
             i = 1 if clock == "stamp_ns" else 0
             duration = max(0, self.last_ns[i] - self.first_ns[i]) * 1e-9
+        box = None
+        if self.box:
+            where = at(self.scale, 0)
+            box = {"stated": self.box_stated,
+                   "outcome_counts": {name: int(n) for name, n in
+                                      zip(OUTCOMES, self.box_counts)},
+                   "min_certified_scale": number(self.scale.value[0]),
+                   "min_at_tick": where["tick"], "min_at_t": where["t"],
+                   "min_at_stamp_ns": where["stamp_ns"]}
         return {
             "ticks": self.ticks,
             "duration_s": duration,
             "lambda_min": {"min": number(self.lam.value[0]), **at(self.lam, 0),
                            "singular_ticks": self.singular_ticks,
                            "repeated_ticks": self.repeated_ticks},
+            "box": box,
             "joints": groups["joints"],
             "virtual_joints": groups["virtual_joints"],
             "bottleneck_joint": group_bottleneck(groups["joints"]),

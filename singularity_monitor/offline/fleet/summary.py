@@ -4,7 +4,8 @@
 Every number comes from the bag's summary
 (:meth:`~singularity_monitor.offline.summary.RunStats.sections`: the smallest lambda_min and
 when, ticks in the singular region, the bottleneck joint and virtual joint by the schema's
-primary summary field); the margin columns are named after that field
+primary summary field, the uncertainty box's outcome counts and smallest certified scale);
+the margin columns are named after that field
 (``bottleneck_joint_margin``...). ``error`` is empty, or why the bag could not be read
 (its other columns are then empty).
 """
@@ -54,6 +55,13 @@ def columns() -> list[tuple[str, str, str]]:
                  (f"{prefix}_{p}", "float64", f"its {p}"),
                  (f"{prefix}_unit", "string", f"unit of its {p}"),
                  (f"{prefix}_t", "float64", "when (s from the first tick)")]
+    cols += [("box_certified_ticks", "int64", "ticks whose uncertainty box (the stated "
+              "uncertainties, all at once) is certified outside the region (scale >= 1)"),
+             ("box_not_certified_ticks", "int64", "ticks whose box is not certified"),
+             ("box_unsafe_ticks", "int64", "ticks inside the region (every box is unsafe)"),
+             ("min_certified_scale", "float64", "smallest certified box scale; empty: "
+              "unbounded (no uncertainty stated) or no certificate at some tick"),
+             ("min_certified_scale_t", "float64", "when (s from the first tick)")]
     cols += [("truncated", "bool", "the bag ended early; replayed up to its last complete chunk"),
              ("chunks_damaged", "int64", "chunks that could not be read and were skipped "
               "(summary.json's read.damaged says where and what they held)"),
@@ -76,6 +84,13 @@ def summary_row(summary: dict, bag_id: str) -> dict[str, Any]:
         b = summary.get(key) or {}
         row.update({prefix: b.get("name"), f"{prefix}_{p}": b.get(p),
                     f"{prefix}_unit": b.get("unit"), f"{prefix}_t": b.get("t")})
+    box = summary.get("box") or {}
+    counts = box.get("outcome_counts") or {}
+    row.update({"box_certified_ticks": counts.get("certified"),
+                "box_not_certified_ticks": counts.get("not_certified"),
+                "box_unsafe_ticks": counts.get("unsafe"),
+                "min_certified_scale": box.get("min_certified_scale"),
+                "min_certified_scale_t": box.get("min_at_t")})
     read = summary["read"]
     row.update({"truncated": bool(read["truncated"]),
                 "chunks_damaged": int(read.get("chunks_damaged", 0)), "error": ""})

@@ -31,6 +31,7 @@ from singularity_monitor.offline.fleet.merge import merge_histograms, merge_pass
 from singularity_monitor.offline.fleet.resume import Layout, config_hash, read_current
 from singularity_monitor.offline.fleet.summary import error_row, summary_row
 from singularity_monitor.offline.outputs import write_json
+from singularity_monitor.offline.plots import stated_uncertainty
 from singularity_monitor.offline.replay import Pass, bag_summary, stream
 from singularity_monitor.offline.source import (
     BagSource,
@@ -267,6 +268,7 @@ def finish_bag(plan: Plan, out: str, options: FleetOptions, *results: RangeResul
         run.facts.check_ticks(run.model, run.stats.ticks)
         parts = [r.part for r in results if r.part]
         summary = bag_summary(run)
+        summary["uncertainty"] = stated_uncertainty(run.model)  # as replay's summary.json
         summary["files"] = [f"{layout.part_dir(plan.bag_id).relative_to(layout.out)}/{p}"
                             for p in parts]
         summary["fleet"] = {"bag_id": plan.bag_id, "ranges": len(results),
