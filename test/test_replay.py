@@ -409,6 +409,33 @@ def test_parquet_is_typed_with_units_and_config_and_agrees_with_csv(replayed, tm
     assert s1 == s2
 
 
+def test_parquet_config_holds_every_setting(tmp_path):
+    """The configuration stored with margins.parquet names every setting a recorded monitor
+    configuration carries (run_config.KEYS): before, length_scale, the three uncertainties
+    and translation_range were missing, so the table did not say how it was computed."""
+    import pyarrow.parquet as pq
+
+    from singularity_monitor.commands.main import main
+    from singularity_monitor.data.run_config import KEYS
+
+    bag = write_bag(tmp_path / "bag", n=40, specials=False)
+    joint = [0.001, 0.002, 0.003, 0.004, 0.005, 0.006, 0.007]
+    assert main(["replay", str(bag), "--out", str(tmp_path / "o"), "--no-plots",
+                 "--length-scale", "0.7", "--joint-uncertainty", ",".join(map(str, joint)),
+                 "--translation-uncertainty", "0.003", "--rotation-uncertainty", "0.004",
+                 "--translation-range", "0.5", "--locations", "base",
+                 "--reference", "end_effector"]) == 0
+    config = json.loads(pq.read_schema(tmp_path / "o" / "margins.parquet")
+                        .metadata[b"singularity_monitor.config"])
+    assert set(KEYS) <= set(config)
+    assert config["length_scale"] == 0.7 and config["joint_uncertainty"] == joint
+    assert config["translation_uncertainty"] == 0.003
+    assert config["rotation_uncertainty"] == 0.004 and config["translation_range"] == 0.5
+    assert config["locations"] == ["base"] and config["reference"] == "end_effector"
+    assert config["rows"] == "full" and config["lambda_0"] == LAMBDA_0
+    assert (config["base_link"], config["tip_link"]) == (BASE, TIP)
+
+
 @pytest.mark.skipif(not (REFERENCE / "metadata.yaml").is_file(), reason="no reference bag")
 def match_margin_messages(msgs, data, col, by_stamp, rel: float) -> list[int]:
     """Compare per-tick margin messages (JointState: name, position = margin, velocity =

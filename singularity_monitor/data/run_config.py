@@ -15,7 +15,7 @@ from typing import Any
 
 from singularity_monitor.core.kinematics import REFERENCES, ROWS
 
-__all__ = ["CHECKS", "FORMAT", "KEYS", "document", "parse", "parse_checked"]
+__all__ = ["CHECKS", "FORMAT", "KEYS", "document", "parse", "parse_checked", "settings"]
 
 FORMAT = 1
 #: the settings a document carries (besides robot and format)
@@ -34,6 +34,24 @@ def document(robot: str, settings: dict[str, Any], fields: list[str]) -> str:
         if isinstance(doc.get(key), tuple):
             doc[key] = list(doc[key])
     return json.dumps(doc, sort_keys=True)
+
+
+def settings(model) -> dict[str, Any]:
+    """The value of every key of :data:`KEYS` a MarginModel was built with (as a document
+    carries them: lists, not tuples)."""
+    st, c = model.settings, model.chain
+    u = st.uncertainty
+    values = {"base_link": c.base_link, "tip_link": c.tip_link, "lambda_0": float(st.lambda_0),
+              "reference": st.reference, "rows": st.rows, "locations": list(model.locations),
+              "length_scale": float(st.length_scale),
+              "joint_uncertainty": [float(v) for v in u.joint] if isinstance(u.joint, tuple)
+              else float(u.joint),
+              "translation_uncertainty": float(u.translation),
+              "rotation_uncertainty": float(u.rotation),
+              "translation_range": float(u.translation_range)}
+    if set(values) != set(KEYS):  # a key added to KEYS must be added here
+        raise AssertionError(f"run_config.settings misses {sorted(set(KEYS) - set(values))}")
+    return {k: values[k] for k in KEYS}
 
 
 def _number(v: Any, low: float, strict: bool) -> bool:

@@ -31,6 +31,7 @@ import numpy as np
 
 from singularity_monitor import interrupt
 from singularity_monitor.core.margins import BatchMargins, MarginModel
+from singularity_monitor.data.run_config import settings as run_config_settings
 from singularity_monitor.errors import ReplayError
 from singularity_monitor.offline.outputs import TableSink, prepare_out, write_json
 from singularity_monitor.offline.plots import stated_uncertainty
@@ -76,14 +77,13 @@ class Pass:
 
 
 def run_config(model: MarginModel, facts: SourceFacts, clock: str) -> dict:
-    """The run's configuration, as stored with the per-tick table (Parquet schema metadata)."""
+    """The run's configuration, as stored with the per-tick table (Parquet schema metadata):
+    every setting of a recorded configuration (:data:`~singularity_monitor.data.run_config.
+    KEYS`), and where the data came from."""
     import singularity_monitor
 
-    st = model.settings
     return {"bag": facts.bag, "robot": model.chain.robot_name,
-            "base_link": model.chain.base_link, "tip_link": model.chain.tip_link,
-            "joints": list(model.chain.names), "lambda_0": float(st.lambda_0),
-            "reference": st.reference, "rows": st.rows, "locations": list(model.locations),
+            **run_config_settings(model), "joints": list(model.chain.names),
             "joint_states_topic": facts.topic, "urdf_source": facts.urdf_source or "--urdf",
             "time_base": _time_base_name(clock),
             "singularity_monitor": singularity_monitor.__version__}
