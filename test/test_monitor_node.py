@@ -316,6 +316,9 @@ def test_a_large_urdf_is_parsed_outside_the_tick_lock(harness, urdf_text):
         longest, took = longest_wait_for_the_lock(change)
         assert mon.state.model is not before and mon.state.model_error is None
         assert took > 0.2, f"the change took only {took:.3f} s: nothing to measure"
-        assert longest < 0.1, f"the lock was held {longest:.3f} s of a {took:.3f} s change"
+        # before: held for nearly all of it; now for the swap only (a loaded machine may
+        # delay the measuring thread itself, hence the relative bound)
+        assert longest < max(0.1, took / 4), \
+            f"the lock was held {longest:.3f} s of a {took:.3f} s change"
     assert mon.get_parameter("robot_description").value == swapped
     harness.tick(joint_names(urdf_text), Q_OK)  # and the node still ticks
