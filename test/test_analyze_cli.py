@@ -133,8 +133,7 @@ def test_bad_input_exits_2_with_one_line(args, words, tmp_path):
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
     error_lines = [line for line in lines if "error:" in line]
     assert len(error_lines) == 1, proc.stderr
-    if not any(a == "--bogus" or a in ("--lambda0", "--rows") for a in args):
-        assert len(lines) == 1, proc.stderr  # argparse adds its usage line, nothing else does
+    assert len(lines) == 1, proc.stderr  # argparse's errors too (OneLineParser: no usage)
     message = error_lines[0].lower()
     for word in words:
         assert word.lower() in message, message

@@ -22,6 +22,8 @@ BASE, TIP = "torso_lift_link", "l_gripper_tool_frame"
 T0 = 1_700_000_000_000_000_000
 LAMBDA_0 = 0.01
 REFERENCE = Path(__file__).resolve().parent.parent / "bags" / "reference"
+NEEDS_REFERENCE = pytest.mark.skipif(not (REFERENCE / "metadata.yaml").is_file(),
+                                     reason="no reference bag")
 
 
 def _q(k: int) -> list[float]:
@@ -436,7 +438,6 @@ def test_parquet_config_holds_every_setting(tmp_path):
     assert (config["base_link"], config["tip_link"]) == (BASE, TIP)
 
 
-@pytest.mark.skipif(not (REFERENCE / "metadata.yaml").is_file(), reason="no reference bag")
 def match_margin_messages(msgs, data, col, by_stamp, rel: float) -> list[int]:
     """Compare per-tick margin messages (JointState: name, position = margin, velocity =
     dlambda) with replay's CSV rows found by the source stamp; the matched row of each."""
@@ -453,6 +454,7 @@ def match_margin_messages(msgs, data, col, by_stamp, rel: float) -> list[int]:
     return rows
 
 
+@NEEDS_REFERENCE
 def test_reference_bag_matches_live_monitor_tick_for_tick(tmp_path):
     """The monitor's per-tick topics recorded in the reference bag (read with rosbags) against
     replay's CSV, matched by the source joint_states stamp."""
@@ -483,6 +485,7 @@ def test_reference_bag_matches_live_monitor_tick_for_tick(tmp_path):
     np.testing.assert_allclose(data[rows, col["lambda_min"]], lam, rtol=1e-8, atol=1e-12)
 
 
+@NEEDS_REFERENCE
 def test_reference_bag_diagnostics_agree_with_replay(tmp_path):
     """Every /diagnostics array the live monitor recorded: its latest-tick values are replay's
     row for that tick (found by lambda_min), window_min is a replayed lambda_min no smaller than

@@ -74,7 +74,14 @@ def test_summary_and_plots(validated):
     assert len(ex["virtual_joints"]) == 48
     ov = s["exact_over_trajectory"]
     assert ov["subsampled"] and len(ov["steps"]) == 4 and ov["pairs"] == 4 * 55
-    assert 0.0 <= ov["fraction_optimistic"] <= 1.0
+    # the overall fraction is a count of optimistic (step, coordinate) pairs: the same count
+    # as the per-coordinate fractions give, and optimistic pairs have first-order/exact > 1
+    per, steps = ov["per_coordinate"], len(ov["steps"])
+    assert len(per) * steps == ov["pairs"]
+    n_opt = ov["fraction_optimistic"] * ov["pairs"]
+    assert n_opt == pytest.approx(round(n_opt), abs=1e-9)
+    assert round(n_opt) == sum(round(c["fraction_optimistic"] * steps) for c in per)
+    assert (round(n_opt) > 0) <= (ov["ratio_max"] is not None and ov["ratio_max"] > 1.0)
     assert any("subsampled" in n for n in s["notes"])
     for f in ("offsets_joint.png", "offsets_geometry.png", "exact_ratio.png",
               "bottleneck_margins.png"):
