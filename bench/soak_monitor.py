@@ -170,12 +170,15 @@ def main() -> int:
         t0 = time.monotonic()
         n = 0
         rss0 = None
+        series: list[tuple[float, int]] = []  # (s since start, RSS kB) every 10 s
         while True:
             now = time.monotonic()
             if now - t0 >= duration:
                 break
             if rss0 is None and now - t0 > min(30.0, duration / 4):
                 rss0 = rss_kb(mon.pid)
+            if now - t0 >= 10.0 * len(series):
+                series.append((now - t0, rss_kb(mon.pid)))
             target = t0 + n * period
             if target > now:
                 time.sleep(target - now)
@@ -195,6 +198,12 @@ def main() -> int:
         print(f"good joint_states published / ticked : {n} / {got} ({n - got} not ticked)")
         print(f"node RSS after settling / at the end  : {rss0 / 1024:.1f} / {rss1 / 1024:.1f} MB"
               f" (growth {(rss1 - rss0) / 1024:+.2f} MB)")
+        tail = [(t, r) for t, r in series if t >= duration / 2]
+        slope = (np.polyfit([t for t, _ in tail], [r for _, r in tail], 1)[0] * 60 / 1024
+                 if len(tail) > 2 else float("nan"))
+        print("node RSS every minute (MB)           : "
+              + " ".join(f"{r / 1024:.1f}" for t, r in series[::6]))
+        print(f"node RSS slope over the second half  : {slope:+.2f} MB/min")
         print(f"/diagnostics windows                  : {len(diags)}, largest gap "
               f"{gaps.max():.2f} s")
         print(f"inputs windows not OK                 : {warn} of {len(diags)}; e.g. {msgs}")
