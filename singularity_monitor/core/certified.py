@@ -307,7 +307,7 @@ class CertifiedModel:
         self._box_static = CK.BOX_OK if self.box_reason is None else CK.BOX_NO_CONSTANTS
         # positions are compared with the limits in metres (a prismatic joint's position is
         # never scaled by length_scale; constants.reach is a length in the scaled unit)
-        self._reach = np.where(chain.is_prismatic, self.constants.limit[:n], np.inf)
+        self._limit = np.where(chain.is_prismatic, self.constants.limit[:n], np.inf)
         self._range_trans = float(self.uncertainty.translation_range)
         self._exact: ExactSolver | None = None
         self._aug: tuple[tuple, np.ndarray, np.ndarray] | None = None
@@ -331,7 +331,7 @@ class CertifiedModel:
         """The static arguments of certified_kernels.tick_kernel after q."""
         twists, frames0, tip0, prismatic, real = self._arrays
         cert = CK.pack_certified(self._w, self.cannot_change, self.b0, self.b1,
-                                 self._box_static, self._reach)
+                                 self._box_static, self._limit)
         return (twists, frames0, tip0, prismatic, real, self._rows, self._reference,
                 self.lambda_0, self._locs, cert)
 
