@@ -192,3 +192,21 @@ def test_reference_bag_respects_joint_limits():
                     assert lo <= pos <= hi, (name, pos)
             count += 1
     assert count >= 1000
+
+
+def test_the_tracers_default_recording_names_the_monitors_topics():
+    """The monitor's topic list lives in ros/topics.py; the tracer's default record_topics
+    (core/tracer_config.py, config/tracer.yaml) repeats it and must not drift from it."""
+    import yaml
+
+    from singularity_monitor import resources
+    from singularity_monitor.core.tracer_config import DEFAULT_RECORD_TOPICS
+    from singularity_monitor.ros.recorder import DEFAULT_TOPICS
+    from singularity_monitor.ros.topics import DEFAULT_RECORDED, monitor_topics
+
+    ours = ("joint_states", "robot_description", "~/target")
+    assert DEFAULT_RECORD_TOPICS == (*ours, "/diagnostics", *monitor_topics())
+    doc = yaml.safe_load((resources.share_dir() / "config" / "tracer.yaml").read_text())
+    assert tuple(doc["/**"]["ros__parameters"]["record_topics"]) == DEFAULT_RECORD_TOPICS
+    assert DEFAULT_TOPICS == DEFAULT_RECORDED == ("joint_states", "robot_description",
+                                                  "/diagnostics", *monitor_topics())

@@ -19,12 +19,10 @@ import time
 
 from singularity_monitor.commands.argtypes import positive_float
 from singularity_monitor.errors import UsageError
+from singularity_monitor.ros.topics import DEFAULT_RECORDED
 
-#: the monitor's node name by default: its topics are /singularity_monitor/...
-MONITOR = "/singularity_monitor"
-DEFAULT_TOPICS = ("joint_states", "robot_description", "/diagnostics",
-                  f"{MONITOR}/lambda_min", f"{MONITOR}/joint_margins",
-                  f"{MONITOR}/geometry_margins", f"{MONITOR}/scalars", f"{MONITOR}/config")
+#: the monitor's inputs, /diagnostics and its outputs (node name singularity_monitor)
+DEFAULT_TOPICS = DEFAULT_RECORDED
 
 
 #: longest wait, at a stop, for the messages queued or in flight

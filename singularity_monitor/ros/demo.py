@@ -120,6 +120,12 @@ def run_demo(out: Path = DEFAULT_OUT, duration: float | None = None,
     from singularity_monitor.ros.monitor import MonitorNode
     from singularity_monitor.ros.recorder import Recorder
     from singularity_monitor.ros.spin import init_context
+    from singularity_monitor.ros.topics import (
+        DIAGNOSTICS_TOPIC,
+        JOINT_STATES_TOPIC,
+        ROBOT_DESCRIPTION_TOPIC,
+        monitor_topics,
+    )
     from singularity_monitor.ros.tracer import TracerNode
 
     if not (math.isfinite(period_fraction) and period_fraction > 0):
@@ -145,11 +151,12 @@ def run_demo(out: Path = DEFAULT_OUT, duration: float | None = None,
             tracer.chain.base_link, tracer.chain.tip_link))
         nodes.append(monitor)
         lambda_0 = float(monitor.get_parameter("lambda_0").value)
-        mon_ns = f"/{MONITOR_NAME}"
-        tick_topics = [f"{mon_ns}/lambda_min", f"{mon_ns}/joint_margins",
-                       f"{mon_ns}/geometry_margins", f"{mon_ns}/scalars"]
-        topics = ["/joint_states", "/robot_description", tracer.target_topic, "/diagnostics",
-                  f"{mon_ns}/config", *tick_topics]
+        # lambda_min, joint, geometry margins, scalars; then the monitor's ~/config
+        tick_topics = monitor_topics(MONITOR_NAME, config=False)
+        config_topic = monitor_topics(MONITOR_NAME)[-1]
+        js_topic, urdf_topic = f"/{JOINT_STATES_TOPIC}", f"/{ROBOT_DESCRIPTION_TOPIC}"
+        topics = [js_topic, urdf_topic, tracer.target_topic, DIAGNOSTICS_TOPIC, config_topic,
+                  *tick_topics]
 
         probe = rclpy.create_node("demo_probe", context=context)
         nodes.append(probe)
@@ -183,7 +190,7 @@ def run_demo(out: Path = DEFAULT_OUT, duration: float | None = None,
         probe.create_subscription(JointState, tick_topics[2], on_margins("geometry"), qos)
         probe.create_subscription(JointState, tick_topics[3], lambda m: scalars.append(
             dict(zip(m.name, m.position))), qos)
-        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, qos)
+        probe.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics, qos)
 
         try:
             writer = BagWriter(out, overwrite=True)
@@ -220,10 +227,10 @@ def run_demo(out: Path = DEFAULT_OUT, duration: float | None = None,
 
         ticks = len(lam)
         published = {
-            "/joint_states": tracer.published["joint_states"],
-            "/robot_description": tracer.published["robot_description"],
+            js_topic: tracer.published["joint_states"],
+            urdf_topic: tracer.published["robot_description"],
             tracer.target_topic: tracer.published["target"],
-            f"{mon_ns}/config": monitor.configs_published,
+            config_topic: monitor.configs_published,
             **{t: ticks for t in tick_topics},
         }
 
@@ -232,14 +239,14 @@ def run_demo(out: Path = DEFAULT_OUT, duration: float | None = None,
             # the probe's copies too: ~/lambda_min counts the ticks, but the last tick's
             # margins may still be on their way (its bottleneck was missed before)
             return all(counts.get(t, 0) >= n for t, n in published.items()) and \
-                counts.get("/diagnostics", 0) >= diag[0] and \
+                counts.get(DIAGNOSTICS_TOPIC, 0) >= diag[0] and \
                 min(len(margins["joint"]), len(margins["geometry"]), len(scalars)) >= ticks
         _spin_until(executor, all_recorded, 5.0)
-        published["/diagnostics"] = diag[0]
+        published[DIAGNOSTICS_TOPIC] = diag[0]
         recorded = recorder.counts
         recorder.close()
         recorder = None
-        dropped = {"joint_states -> monitor ticks": published["/joint_states"] - ticks}
+        dropped = {"joint_states -> monitor ticks": published[js_topic] - ticks}
         dropped.update({t: n - recorded.get(t, 0) for t, n in published.items()})
         tr = tracer.tracer
         trace_err = _tracking_errors(tracer.errors)

@@ -60,17 +60,20 @@ from singularity_monitor.live.text import clean
 from singularity_monitor.ros import params as P
 from singularity_monitor.ros import qos as Q
 from singularity_monitor.ros.fast_io import CdrFloat64Out, CdrJointStateOut, DedicatedSubscription
+from singularity_monitor.ros.topics import (
+    CONFIG_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    GEOMETRY_MARGINS_TOPIC,
+    JOINT_MARGINS_TOPIC,
+    JOINT_STATES_TOPIC,
+    LAMBDA_MIN_TOPIC,
+    ROBOT_DESCRIPTION_TOPIC,
+    SCALARS_TOPIC,
+    monitor_topics,
+)
 
 LOG_THROTTLE_S = 5.0
 
-JOINT_STATES_TOPIC = "joint_states"
-ROBOT_DESCRIPTION_TOPIC = "robot_description"
-DIAGNOSTICS_TOPIC = "/diagnostics"
-LAMBDA_MIN_TOPIC = "~/lambda_min"
-JOINT_MARGINS_TOPIC = "~/joint_margins"
-GEOMETRY_MARGINS_TOPIC = "~/geometry_margins"
-SCALARS_TOPIC = "~/scalars"
-CONFIG_TOPIC = "~/config"
 
 
 #: how long destroy_node waits for the joint_states thread to end
@@ -349,4 +352,4 @@ def to_msg(status: Status) -> DiagnosticStatus:
 
 __all__ = ["CONFIG_TOPIC", "DIAGNOSTICS_TOPIC", "GEOMETRY_MARGINS_TOPIC", "JOINT_MARGINS_TOPIC",
            "JOINT_STATES_TOPIC", "LAMBDA_MIN_TOPIC", "MonitorNode", "ROBOT_DESCRIPTION_TOPIC",
-           "SCALARS_TOPIC", "to_msg"]
+           "SCALARS_TOPIC", "monitor_topics", "to_msg"]

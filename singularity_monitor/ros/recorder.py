@@ -36,10 +36,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from singularity_monitor.data.bag import BagError, BagWriter
 from singularity_monitor.ros.messages import message_class
 from singularity_monitor.ros.qos import qos_to_dict
+from singularity_monitor.ros.topics import DEFAULT_RECORDED
 
 __all__ = ["Recorder", "DEFAULT_TOPICS"]
 
-DEFAULT_TOPICS = ("joint_states", "robot_description", "/diagnostics", "tracer/target")
+#: a monitored run (the record command's default): the monitor's inputs, /diagnostics, outputs
+DEFAULT_TOPICS = DEFAULT_RECORDED
 STREAM_DEPTH = 1000
 LATCHED_TOPICS = ("robot_description",)   # by last name component
 

@@ -133,15 +133,10 @@ class TracerNode(Node):
         except (BagError, OSError) as exc:
             self.destroy_node()
             raise ValueError(f"parameter record: {exc}") from None
-        self.recorder = Recorder(self, writer, self.recorded_topics(), types={
+        self.recorder = Recorder(self, writer, self.record_topics, types={
             JOINT_STATES_TOPIC: "sensor_msgs/msg/JointState",
             TARGET_TOPIC: "geometry_msgs/msg/PointStamped",
             ROBOT_DESCRIPTION_TOPIC: "std_msgs/msg/String"})
-
-    def recorded_topics(self) -> list[str]:
-        """The ``record_topics`` parameter (default: this node's topics, /diagnostics and the
-        monitor's per-tick topics)."""
-        return list(self.record_topics)
 
     @property
     def target_topic(self) -> str:
