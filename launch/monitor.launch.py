@@ -2,6 +2,7 @@
 
     ros2 launch singularity_monitor monitor.launch.py urdf:=/path/to/arm.urdf.xacro \
         params_file:=/path/to/my_arm.yaml joint_states:=/my_robot/joint_states
+    ros2 launch singularity_monitor monitor.launch.py base_link:=base_link tip_link:=tool0
 
 Arguments (`ros2 launch singularity_monitor monitor.launch.py --show-args`):
 
@@ -12,14 +13,17 @@ Arguments (`ros2 launch singularity_monitor monitor.launch.py --show-args`):
   xacro_args               xacro mappings for that file, e.g. "prefix:=left_ hand:=true"
   params_file              the node's parameters (default: the package's config/monitor.yaml,
                            the PR2 left arm); set base_link and tip_link for your arm there
+  base_link, tip_link      the monitored chain, over the params file's (empty, the default:
+                           the params file's)
   joint_states             topic the node's joint_states input is remapped to
   robot_description_topic  topic the node's robot_description input is remapped to
   node_name, namespace     the node's name (the statuses on /diagnostics are
                            "<node_name>: lambda_min" ...) and namespace
 
-The node publishes /diagnostics and ~/lambda_min, ~/joint_margins, ~/geometry_margins
-(docs/monitor.md); config/plotjuggler_monitor.xml, config/foxglove_monitor.json and
-config/diagnostic_aggregator.yaml in the package's share directory display them.
+The node publishes /diagnostics, per tick ~/lambda_min, ~/joint_margins, ~/geometry_margins
+and ~/scalars, and the latched ~/config (docs/monitor.md); config/plotjuggler_monitor.xml,
+config/foxglove_monitor.json and config/diagnostic_aggregator.yaml in the package's share
+directory display them.
 """
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import Command, LaunchConfiguration, PathJoinSubstitution
@@ -40,6 +44,10 @@ def _monitor(context):
         xacro = Command(["xacro ", LaunchConfiguration("urdf"), " ",
                          LaunchConfiguration("xacro_args")])
         parameters.append({"robot_description": ParameterValue(xacro, value_type=str)})
+    for link, value in (("base_link", LaunchConfiguration("base_link")),
+                        ("tip_link", LaunchConfiguration("tip_link"))):
+        if value.perform(context):  # given here: over the params file's
+            parameters.append({link: ParameterValue(value, value_type=str)})
     return [Node(
         package=PACKAGE,
         executable=EXECUTABLE,
@@ -65,6 +73,12 @@ def generate_launch_description():
             default_value=PathJoinSubstitution([FindPackageShare(PACKAGE), "config",
                                                 "monitor.yaml"]),
             description="ROS 2 params file of the monitor node"),
+        DeclareLaunchArgument(
+            "base_link", default_value="",
+            description="first link of the monitored chain (empty: the params file's)"),
+        DeclareLaunchArgument(
+            "tip_link", default_value="",
+            description="last link of the monitored chain (empty: the params file's)"),
         DeclareLaunchArgument(
             "joint_states", default_value="joint_states",
             description="joint_states topic (sensor_msgs/JointState)"),

@@ -109,3 +109,18 @@ def test_defaults_name_existing_installed_files():
 def test_setup_installs_the_launch_file():
     setup = (REPO / "setup.py").read_text()
     assert 'glob("launch/*.launch.py")' in setup
+
+
+def test_base_and_tip_link_arguments_override_the_params_file():
+    """Before: the chain could only be set in a params file. Now base_link:= and tip_link:=
+    (empty by default: the params file's), passed after the params file so they win."""
+    tree = _tree()
+    args = _arguments(tree)
+    for link in ("base_link", "tip_link"):
+        assert _value(args[link], {}) == ""
+    src = LAUNCH.read_text(encoding="utf-8")
+    monitor = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "_monitor")
+    body = ast.get_source_segment(src, monitor)
+    assert 'LaunchConfiguration("base_link")' in body and 'LaunchConfiguration("tip_link")' in body
+    assert "parameters.append({link: ParameterValue(value" in body
+    assert body.index("params_file") < body.index("base_link")

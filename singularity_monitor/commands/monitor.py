@@ -2,8 +2,10 @@
 
 Subscribes joint_states (sensor_msgs/JointState) and the URDF (parameter robot_description, or
 the robot_description topic while that parameter is empty); publishes /diagnostics every
-publish_period and, per tick, ~/lambda_min (std_msgs/Float64), ~/joint_margins and
-~/geometry_margins (sensor_msgs/JointState: position = margin, velocity = dlambda).
+publish_period; per tick ~/lambda_min (std_msgs/Float64), ~/joint_margins and
+~/geometry_margins (sensor_msgs/JointState: position = margin, velocity = dlambda, effort =
+certified radius) and ~/scalars (sensor_msgs/JointState: the tick's scalars, stamped); and the
+latched ~/config (std_msgs/String: the configuration the margins are computed with).
 
 Parameters are ROS parameters, e.g.:
   python -m singularity_monitor monitor --ros-args --params-file config/monitor.yaml
