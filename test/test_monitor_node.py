@@ -60,6 +60,8 @@ class Harness:
                                  lambda m: self.lam.append(m.data), 100)
         node.create_subscription(JointState, f"/{NAME}/joint_margins", self.joint.append, 100)
         node.create_subscription(JointState, f"/{NAME}/geometry_margins", self.geom.append, 100)
+        self.scalars: list[JointState] = []
+        node.create_subscription(JointState, f"/{NAME}/scalars", self.scalars.append, 100)
         self.js = node.create_publisher(JointState, "joint_states", 100)
         self.js_be = node.create_publisher(
             JointState, "joint_states", QoSProfile(depth=100,
@@ -322,3 +324,20 @@ def test_a_large_urdf_is_parsed_outside_the_tick_lock(harness, urdf_text):
             f"the lock was held {longest:.3f} s of a {took:.3f} s change"
     assert mon.get_parameter("robot_description").value == swapped
     harness.tick(joint_names(urdf_text), Q_OK)  # and the node still ticks
+
+
+def test_scalars_are_stamped_with_the_joint_states_stamp(harness, urdf_text):
+    """~/scalars had no test: one tick's message carries the source joint_states stamp and
+    the same lambda_min as ~/lambda_min (and as the core), plus the other tick fields."""
+    n = joint_names(urdf_text)
+    harness.wait(lambda: harness.node.count_publishers(f"/{NAME}/scalars") > 0, "scalars")
+    harness.wait(lambda: harness.mon._pub_scalars.get_subscription_count() > 0, "match")
+    stamp = harness.publish(n, Q_OK)
+    harness.wait(lambda: any(m.header.stamp == stamp for m in harness.scalars), "~/scalars")
+    msg = next(m for m in harness.scalars if m.header.stamp == stamp)
+    values = dict(zip(msg.name, msg.position))
+    ref = core(urdf_text, Q_OK)
+    assert msg.name[0] == "lambda_min" and values["lambda_min"] == ref.lambda_min
+    harness.wait(lambda: ref.lambda_min in harness.lam, "~/lambda_min")
+    assert values["lambda_min"] in harness.lam
+    assert set(msg.name) == {f.name for f in harness.mon.state.model.tick_fields}
