@@ -89,6 +89,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--dds-profile", type=Path, metavar="XML",
+                    help="run the monitor with this Fast DDS profile (e.g. "
+                         "config/fastdds_bounded_memory.xml) and RMW_FASTRTPS_USE_QOS_FROM_XML=1")
     a = ap.parse_args()
 
     import rclpy
@@ -102,9 +105,13 @@ def main() -> int:
     from singularity_monitor.ros import qos as Q
 
     env = dict(os.environ, PYTHONPATH=str(REPO))
+    mon_env = dict(env)
+    if a.dds_profile is not None:
+        mon_env.update(FASTRTPS_DEFAULT_PROFILES_FILE=str(a.dds_profile.resolve()),
+                       RMW_FASTRTPS_USE_QOS_FROM_XML="1")
     mon = subprocess.Popen([sys.executable, "-m", "singularity_monitor", "monitor", "--ros-args",
                             "--params-file", str(REPO / "config" / "monitor.yaml")],
-                           cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           cwd=REPO, env=mon_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                            text=True)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -194,7 +201,8 @@ def main() -> int:
         gaps = np.diff(times) if len(times) > 1 else np.array([0.0])
         warn = sum(1 for _, lvl, _ in diags if lvl != 0)
         msgs = sorted({m.split(";")[0][:70] for _, lvl, m in diags if lvl != 0})[:6]
-        print(f"soak {a.minutes:g} min at {a.rate:g} Hz with a hostile publisher beside")
+        print(f"soak {a.minutes:g} min at {a.rate:g} Hz with a hostile publisher beside"
+              + (f" (Fast DDS profile {a.dds_profile.name})" if a.dds_profile else ""))
         print(f"good joint_states published / ticked : {n} / {got} ({n - got} not ticked)")
         print(f"node RSS after settling / at the end  : {rss0 / 1024:.1f} / {rss1 / 1024:.1f} MB"
               f" (growth {(rss1 - rss0) / 1024:+.2f} MB)")
