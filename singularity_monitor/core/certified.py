@@ -184,8 +184,7 @@ class ExactResult:
     @property
     def value(self) -> np.ndarray:
         """min(plus, minus); NaN if either direction is unresolved."""
-        v = np.minimum(self.plus, self.minus)
-        return np.where(np.isnan(self.plus) | np.isnan(self.minus), np.nan, v)
+        return np.minimum(self.plus, self.minus)  # np.minimum propagates NaN
 
     @property
     def not_reached(self) -> np.ndarray:
@@ -226,16 +225,17 @@ class Certified:
         num = lambda v: None if not math.isfinite(v) else float(v)
         ex = self.exact
         out: dict[str, Any] = {"elements": [], "box": {
-            "certified_scale": num(self.box_scale) if not math.isinf(self.box_scale) else None,
+            "certified_scale": num(self.box_scale),
             "outcome": self.outcome,
             "witness": None if self.witness is None else self.witness.to_dict(),
             "reason": self.box_reason}}
+        exact, not_reached = (None, None) if ex is None else (ex.value, ex.not_reached)
         for i, name in enumerate(self.names):
             row = {"name": name, "unit": self.units[i], "first_order": num(self.first_order[i]),
                    "certified": num(self.certified[i])}
-            if ex is not None:
-                row["exact"] = num(ex.value[i])
-                row["exact_not_reached"] = bool(ex.not_reached[i])
+            if exact is not None and not_reached is not None:
+                row["exact"] = num(exact[i])
+                row["exact_not_reached"] = bool(not_reached[i])
             out["elements"].append(row)
         return out
 
