@@ -71,7 +71,11 @@ def _record_ur5(ctx, out):
             msg.name, msg.position = list(chain.names), [float(v) for v in q]
             js.publish(msg)
             spin_until(lambda k=k: len(margins) > k, "a tick")
-        spin_until(lambda: recorder.counts.get("/singularity_monitor/joint_margins", 0) >= 40,
+        # the latched topics too: a late joiner gets them after the reliable handshake, which
+        # can take longer than the 40 ticks (the bag then lacked robot_description, 1 run in 12)
+        spin_until(lambda: recorder.counts.get("/singularity_monitor/joint_margins", 0) >= 40
+                   and recorder.counts.get("/robot_description", 0) >= 1
+                   and recorder.counts.get("/singularity_monitor/config", 0) >= 1,
                    "the recorder")
     finally:
         recorder.close()
