@@ -349,6 +349,18 @@ def test_command_on_a_given_scheduler_and_bad_input(bags, client, tmp_path, caps
     printed = capsys.readouterr().out
     assert "2 bags: 1 computed, 0 up to date, 1 could not be read" in printed
     assert "not an MCAP file" in printed and (out / "fleet_report.html").is_file()
+    # --strict: a bag that could not be read (or was read damaged) makes the exit code 1;
+    # the options are not part of a bag's configuration (pr2 is skipped, still current)
+    assert main(["fleet", str(bags["pr2"]), str(bags["junk"]), "--out", str(out),
+                 "--scheduler", address, "--strict"]) == 1
+    captured = capsys.readouterr()
+    assert "1 computed" not in captured.out and "1 up to date" in captured.out
+    assert captured.err.strip() == "--strict: 1 bag(s) could not be read, 0 read damaged"
+    assert main(["fleet", str(bags["pr2"]), "--out", str(out), "--scheduler", address,
+                 "--strict"]) == 0
+    assert main(["fleet", str(bags["cut"]), "--out", str(out), "--scheduler", address,
+                 "--strict"]) == 1
+    assert "0 bag(s) could not be read, 1 read damaged" in capsys.readouterr().err
     assert "no bag matches" in _bad(capsys, ["fleet", str(tmp_path / "nothing*"), "--out",
                                              str(out), "--scheduler", address])
     assert "ROBOT=BASE,TIP" in _bad(capsys, ["fleet", str(bags["pr2"]), "--chain", "panda",

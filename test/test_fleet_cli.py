@@ -43,3 +43,19 @@ def test_an_oversized_or_binary_urdf_is_one_line(tmp_path):
     binary.write_bytes(b"<robot \xff\xfe>")
     _one_line(_fleet(str(tmp_path / "bag"), "--urdf", str(binary), "--base", "a", "--tip", "b"),
               "not UTF-8")
+
+
+def test_no_bag_matches_before_any_cluster_is_started(tmp_path):
+    # Before: the embedded LocalCluster (a worker process per core) was started, then the
+    # glob found nothing. Now the glob comes first: distributed is not even imported.
+    script = ("import sys\n"
+              "from singularity_monitor.commands.main import main\n"
+              f"code = main(['fleet', {str(tmp_path / 'nothing*')!r}, '--out', "
+              f"{str(tmp_path / 'out')!r}])\n"
+              "print(code, 'distributed' in sys.modules)\n")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run([sys.executable, "-c", script], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split() == ["2", "False"], (proc.stdout, proc.stderr)
+    err = proc.stderr.strip()
+    assert len(err.splitlines()) == 1 and "no bag matches" in err, err

@@ -50,6 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="JointState topic (default: /joint_states or the only one)")
     parser.add_argument("--progress", action="store_true",
                         help="show Dask's progress bar on stderr even when it is not a terminal")
+    parser.add_argument("--strict", action="store_true",
+                        help="exit 1 when a bag could not be read or was read damaged "
+                        "(truncated, damaged chunks); default: exit 0 whatever the bags held")
 
 
 def _chains(items: list[str]) -> dict[str, tuple[str, str]]:
@@ -65,7 +68,7 @@ def _chains(items: list[str]) -> dict[str, tuple[str, str]]:
 
 #: options of the fleet command that do not decide a bag's output
 _FLEET_ONLY = {"bags", "out", "scheduler", "workers", "max_ticks", "chain", "progress",
-               "command", "ros_args", "joint_states"}
+               "strict", "command", "ros_args", "joint_states"}
 
 
 def fleet_options(args: argparse.Namespace):
@@ -124,13 +127,15 @@ def client_for(args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from singularity_monitor.offline.fleet import run_fleet
+    from singularity_monitor.offline.fleet.bags import find_bags
     from singularity_monitor.offline.fleet.summary import primary_field, ranked
 
     options = fleet_options(args)
+    bags = find_bags(args.bags)  # a glob that matches nothing: one line before any cluster
     client = client_for(args)
     try:
-        result = run_fleet(args.bags, args.out, options, client,
-                           progress=args.progress or sys.stderr.isatty())
+        result = run_fleet(bags, args.out, options, client,
+                           progress=args.progress or sys.stderr.isatty(), found=True)
     finally:
         cluster = client.cluster
         client.close()
@@ -149,4 +154,10 @@ def run(args: argparse.Namespace) -> int:
         if r.get("error"):
             print(f"error: {r['error']}")
     print("files: " + ", ".join(result.files) + ", margins/, bags/")
+    damaged = [r for r in rows if not r.get("error") and (r.get("truncated")
+                                                          or r.get("chunks_damaged"))]
+    if args.strict and (result.count("failed") or damaged):
+        print(f"--strict: {result.count('failed')} bag(s) could not be read, {len(damaged)} "
+              "read damaged", file=sys.stderr)
+        return 1
     return 0

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from singularity_monitor.commands.argtypes import positive_float
+from singularity_monitor.commands.argtypes import nonneg_float, positive_float
 from singularity_monitor.errors import UsageError
 
 
@@ -23,7 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loop", action="store_true", help="play again from the start forever")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC",
                         help="topics to play (default: all)")
-    parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SEC",
+    parser.add_argument("--wait-for-subscribers", type=nonneg_float, default=0.0, metavar="SEC",
                         help="wait up to SEC seconds for a subscriber on every topic first")
     parser.add_argument("--max-gap", type=positive_float, default=10.0, metavar="SEC",
                         help="skip (with a warning) any jump of more than SEC seconds between "

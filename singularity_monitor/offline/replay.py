@@ -158,6 +158,8 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
     (the caller has its own URDF), else with the recorded robot_description text."""
     bag, out_dir = Path(bag), Path(out_dir)
     prepare_out(out_dir)
+    if plot_locations:
+        model_factory = _checking_plot_locations(model_factory, plot_locations)
     src = BagSource(bag, model_factory, urdf_given, joint_states_topic, block, progress)
     name = TABLE_FILES[table_format]
     run = stream(src, out_dir / name)
@@ -182,6 +184,22 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
     summary["plot_decimation"] = int(run.series.stride) if run.series else 1
     write_json(out_dir / "summary.json", summary)
     return ReplayResult(summary, out_dir, files)
+
+
+def _checking_plot_locations(factory: ModelFactory, wanted: list[str]) -> ModelFactory:
+    """``factory``, refusing a model that has no geometry error at a location of ``wanted``
+    (the user's --plot-location: one line as soon as the model is known, not a plot quietly
+    left out after the whole bag was read)."""
+    def make(urdf_text, recorded=None):
+        model = factory(urdf_text, recorded)
+        have = list(dict.fromkeys(e.location for e in model.virtual_elements))
+        bad = [loc for loc in wanted if loc not in have]
+        if bad:
+            raise ReplayError(f"--plot-location {bad[0]}: no geometry errors there (locations: "
+                              f"{', '.join(have) or 'none, see --locations'})")
+        return model
+
+    return make
 
 
 def _time_base_name(clock: str) -> str:

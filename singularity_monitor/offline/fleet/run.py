@@ -69,9 +69,10 @@ def _progress(futures, enabled: bool) -> None:
 
 
 def run_fleet(patterns: Sequence[str], out, options: FleetOptions, client,
-              progress: bool = False) -> FleetResult:
-    """Replay every bag of ``patterns`` into ``out`` on ``client``'s cluster (module doc)."""
-    bags = find_bags(patterns)
+              progress: bool = False, found: bool = False) -> FleetResult:
+    """Replay every bag of ``patterns`` into ``out`` on ``client``'s cluster (module doc).
+    ``found``: ``patterns`` are already :func:`~.bags.find_bags`' bags (not globbed again)."""
+    bags = list(patterns) if found else find_bags(patterns)
     layout = Layout(out)
     prepare_out(layout.out)
     dest = str(layout.out.resolve())
