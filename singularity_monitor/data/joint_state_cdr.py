@@ -303,6 +303,11 @@ class BatchDecoder:
         self.cache = cache
         self.nkeys = -1
 
+    def use_cache(self, cache: NameCache) -> None:
+        """Decode into ``cache`` from now on (its keys are rebuilt on the next batch)."""
+        self.cache = cache
+        self.nkeys = -1
+
     def _keys(self) -> None:
         ids = self.cache.ids
         if len(ids) == self.nkeys:

@@ -189,7 +189,13 @@ class JointStateMerger:
 
     def reset_names(self) -> None:
         """Forget the cached name lists (only for a merger that owns its cache)."""
-        self.cache = NameCache()
+        self.use_cache(NameCache())
+
+    def use_cache(self, cache: NameCache) -> None:
+        """Refer to the name lists of ``cache`` from now on, forgetting the maps of the old
+        one (a decoder that shares its cache starts a fresh one: replay bounds its lists so;
+        the merged configuration, and the names seen, stay)."""
+        self.cache = cache
         self._reset_maps()
         self._last_names, self._last_lid = None, -1
 

@@ -46,6 +46,12 @@ JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 STRING_TYPE = "std_msgs/msg/String"
 BLOCK = 32768  # ticks per evaluate_batch / output block
 MAX_PENDING = 200_000  # joint_states held back while waiting for a later robot_description
+#: distinct joint-name lists remembered (decoder keys, merger maps) before they are forgotten
+#: and learnt again: a real bag has a few; a hostile one a new list per message, which would
+#: otherwise grow both without bound (and rebuild the decoder's keys per batch). Checked before
+#: each decode of a batch range, so at most this plus one batch's (or MAX_PENDING's) lists are
+#: held.
+NAME_LISTS_MAX = 4096
 
 #: (recorded URDF text or None, recorded monitor configuration or None) -> MarginModel
 ModelFactory = Callable[[str | None, dict | None], MarginModel]
@@ -142,7 +148,7 @@ class BagSource:
     def blocks(self) -> Iterator[Block]:
         reader = self.open()
         self.cache = NameCache()
-        decoder = BatchDecoder(self.cache)
+        decoder = self._decoder = BatchDecoder(self.cache)
         if self.urdf_given:
             self._set_model(None)
         elif self.urdf_text is not None:
@@ -179,6 +185,8 @@ class BagSource:
                                 rd_seen = True
                                 self._push(pending)
                             continue
+                        if len(self.cache) > NAME_LISTS_MAX:
+                            self._forget_names()
                         yield from self._feed(decoder.decode(batch, a, end), bar)
                         a = end
                     if end < len(batch) and not rd_seen:  # a robot_description message
@@ -207,6 +215,24 @@ class BagSource:
                                      "metadata.yaml's claim (no MCAP summary to check it)")
         if self.messages == 0 and self.chunk_range is None:
             raise ReplayError(f"{self.bag}: no {self.topic} messages in the bag")
+
+    def _forget_names(self) -> None:
+        """Start a fresh name cache (decoder and merger) that holds only the lists the held
+        messages (``_parts``, not merged yet: the only ids outstanding between two decodes)
+        refer to, their ids renumbered; the others are learnt again when they recur."""
+        old, new = self.cache, NameCache()
+        for p in self._parts:
+            ok = p.lid >= 0
+            if ok.any():
+                used, inverse = np.unique(p.lid[ok], return_inverse=True)
+                fresh = np.array([new.add(old.names[i]) for i in used.tolist()], dtype=np.int64)
+                lid = p.lid.copy()
+                lid[ok] = fresh[inverse]
+                p.lid = lid
+        self.cache = new
+        self._decoder.use_cache(new)
+        if self.merger is not None:
+            self.merger.use_cache(new)
 
     def _push(self, pending: list) -> None:
         """Held-back messages (already counted) join the next block."""
