@@ -66,6 +66,12 @@ class TableSink:
                 self.tmp = self._writer.tmp
         except OSError as exc:
             raise ReplayError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        except BaseException:  # a stop while the file was being opened: nobody can abandon it
+            tmp = getattr(self, "tmp", None) or self.path.with_name(self.path.name + ".part")
+            if getattr(self, "_fh", None) is not None:
+                self._fh.close()
+            tmp.unlink(missing_ok=True)
+            raise
 
     def write_ticks(self, stamp_ns, log_ns, t, res) -> None:
         """One block of ticks: their times, ``t`` and their margins (BatchMargins)."""
@@ -91,6 +97,9 @@ class TableSink:
         except OSError as exc:
             self.abandon()
             raise ReplayError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+        except BaseException:  # a stop while the last blocks are written: no partial file
+            self.abandon()
+            raise
 
     def abandon(self) -> None:
         """Remove the partial file (never raises)."""
