@@ -25,7 +25,7 @@ import numpy as np
 
 from singularity_monitor.data.background import BackgroundWriter
 
-__all__ = ["CONFIG_KEY", "ColumnSpec", "ParquetWriter", "UNITS_KEY", "read_metadata"]
+__all__ = ["CONFIG_KEY", "ColumnSpec", "ParquetWriter", "UNITS_KEY"]
 
 UNITS_KEY = b"singularity_monitor.units"
 CONFIG_KEY = b"singularity_monitor.config"
@@ -137,11 +137,3 @@ def _os_error(exc: BaseException) -> OSError:
     if isinstance(exc, OSError):
         return exc
     return OSError(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
-
-
-def read_metadata(path) -> tuple[dict[str, str], dict[str, Any]]:
-    """(units by column, run configuration) of a file written by :class:`ParquetWriter`."""
-    import pyarrow.parquet as pq
-
-    meta = pq.read_schema(str(path)).metadata or {}
-    return json.loads(meta.get(UNITS_KEY, b"{}")), json.loads(meta.get(CONFIG_KEY, b"{}"))

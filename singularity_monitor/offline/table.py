@@ -10,8 +10,7 @@ import numpy as np
 from singularity_monitor.core.margins import BatchMargins, MarginModel
 from singularity_monitor.data.parquet import ColumnSpec
 
-__all__ = ["INT_COLUMNS", "TIME_COLUMNS", "column_specs", "float_block", "float_columns", "header",
-           "units"]
+__all__ = ["INT_COLUMNS", "TIME_COLUMNS", "column_specs", "float_block", "float_columns", "header"]
 
 #: (name, unit, description) of the integer time columns, first in every row
 INT_COLUMNS = (("stamp_ns", "ns", "joint_states header stamp"),
@@ -24,13 +23,6 @@ TIME_COLUMNS = INT_COLUMNS + (("t", "s", "seconds from the first tick on the bag
 def header(model: MarginModel) -> list[str]:
     """Every column name, in order."""
     return [c[0] for c in TIME_COLUMNS] + [c.name for c in model.columns]
-
-
-def units(model: MarginModel) -> dict[str, str]:
-    """{column: unit} for every column."""
-    out = {name: unit for name, unit, _ in TIME_COLUMNS}
-    out.update({c.name: c.unit for c in model.columns})
-    return out
 
 
 def column_specs(model: MarginModel) -> list[ColumnSpec]:

@@ -28,14 +28,14 @@ GROUPS = (("bottleneck_joint", "bottleneck_joint"),
           ("bottleneck_geometry", "bottleneck_virtual_joint"))
 
 
-def _primary() -> str:
+def primary_field() -> str:
     """The schema's primary summary field (the one bottlenecks are sought on)."""
     return next(f.name for f in FIELDS if f.summary and f.scope is Scope.ELEMENT)
 
 
 def columns() -> list[tuple[str, str, str]]:
     """(name, type, description) of every column of the fleet summary, in order."""
-    p = _primary()
+    p = primary_field()
     cols = [("bag", "string", "the bag as given (path or URL)"),
             ("bag_id", "string", "the bag's output name: margins/bag=<bag_id>/, bags/<bag_id>/"),
             ("robot", "string", "robot name in the URDF"),
@@ -71,7 +71,7 @@ def columns() -> list[tuple[str, str, str]]:
 
 def summary_row(summary: dict, bag_id: str) -> dict[str, Any]:
     """The fleet-summary row of one bag's summary.json."""
-    p = _primary()
+    p = primary_field()
     lam = summary["lambda_min"]
     ticks = summary["ticks"]
     row = {"bag": summary["bag"], "bag_id": bag_id, "robot": summary["robot"],
@@ -150,7 +150,7 @@ def write_summary(out: Path, rows: Sequence[dict[str, Any]]) -> list[str]:
 def ranked(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """The bags that were read, worst first: smallest bottleneck-joint margin (unbounded or
     none last), then smallest lambda_min."""
-    p = _primary()
+    p = primary_field()
 
     def key(r: dict) -> tuple:
         m = r.get(f"bottleneck_joint_{p}")
@@ -158,7 +158,3 @@ def ranked(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         return (math.inf if m is None else m, math.inf if lam is None else lam)
 
     return sorted([r for r in rows if not r.get("error")], key=key)
-
-
-def primary_field() -> str:
-    return _primary()
