@@ -164,6 +164,10 @@ def test_truncated_bag_under_strict_exits_1(tmp_path, capsys):
     (d / "cut_0.mcap").write_bytes(REF_MCAP.read_bytes()[:CHUNKS[3][1] + 10])
     code, _, err = run(capsys, "replay", d, "--out", tmp_path / "o", "--no-plots")
     assert code == 0 and "warning: the bag is truncated" in err
+    # one text: the warning is summary.json's note (before: two wordings of it)
+    warning = next(line for line in err.splitlines() if "the bag is truncated" in line)
+    notes = json.loads((tmp_path / "o" / "summary.json").read_text())["notes"]
+    assert warning.removeprefix("warning: ") in notes
     code, _, _ = run(capsys, "replay", d, "--out", tmp_path / "o", "--no-plots", "--strict")
     assert code == 1
 

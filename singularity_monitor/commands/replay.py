@@ -53,13 +53,10 @@ def add_strict_argument(parser: argparse.ArgumentParser) -> None:
 def read_problems(read: dict) -> list[str]:
     """Warnings (one line each) about what of the bag could not be read; [] for a bag read
     completely. Printed on stderr by replay and validate; --strict turns them into exit 1."""
-    from singularity_monitor.offline.source import damage_notes
+    from singularity_monitor.offline.source import damage_notes, truncation_note
 
-    out = []
-    if read.get("truncated"):
-        out.append(f"the bag is truncated: {read.get('bytes_missing', 0)} of "
-                   f"{read.get('bytes_total', 0)} bytes could not be read ({read.get('error')})")
-    return out + damage_notes(read)
+    cut = truncation_note(read)  # the same line as summary.json's note
+    return ([cut] if cut else []) + damage_notes(read)
 
 
 def finish(read: dict, strict: bool) -> int:

@@ -44,6 +44,7 @@ from singularity_monitor.offline.source import (
     damage_notes,
     read_report,
     time_base,
+    truncation_note,
 )
 from singularity_monitor.offline.summary import RunStats
 
@@ -226,9 +227,7 @@ def bag_summary(run: Pass) -> dict:
         if expected:
             notes.append(f"{rep['joint_states_missing']} of {expected} {src.topic} "
                          "messages listed in metadata.yaml are missing")
-        notes.append(f"the bag is truncated: {rep['bytes_missing']} of {rep['bytes_total']} "
-                     f"bytes ({100 * rep['fraction_missing']:.1f}%) after the last complete "
-                     f"chunk could not be read ({rep['error']})")
+        notes.append(truncation_note(rep))
     notes.extend(damage_notes(rep))  # damaged/recovered chunks, metadata.yaml remarks
     sections = stats.sections(clock, t0)
     if stats.ticks and stats.singular_ticks > 0.9 * stats.ticks:

@@ -405,6 +405,16 @@ def read_report(report) -> dict:
             "read_notes": list(report.notes)}
 
 
+def truncation_note(read: dict) -> str | None:
+    """The one line about a truncated bag of a :func:`read_report` (None when it is not):
+    summary.json's note and replay's and validate's warning on stderr."""
+    if not read.get("truncated"):
+        return None
+    return (f"the bag is truncated: {read.get('bytes_missing', 0)} of "
+            f"{read.get('bytes_total', 0)} bytes ({100 * read.get('fraction_missing', 0.0):.1f}%) "
+            f"after the last complete chunk could not be read ({read.get('error')})")
+
+
 def damage_notes(read: dict) -> list[str]:
     """One line per damaged or recovered chunk and per remark of a :func:`read_report`
     (truncation has its own note); printed on stderr and kept in summary.json's notes."""
