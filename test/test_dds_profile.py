@@ -64,3 +64,17 @@ def test_pub_sub_works_under_the_profile():
     assert "XMLPARSER" not in out.stderr and "Error" not in out.stderr, out.stderr[-2000:]
     count, largest = map(int, out.stdout.split())
     assert (count, largest) == (40, 1000)
+
+
+def test_monitor_command_applies_the_profile_unless_told_otherwise():
+    """The monitor command sets both variables to the shipped profile by default, and leaves
+    the middleware alone when the user set either variable or runs another rmw."""
+    from singularity_monitor.commands.monitor import dds_profile_environment
+
+    env = dds_profile_environment({"PATH": "/usr/bin"})
+    assert env == {"FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE),
+                   "RMW_FASTRTPS_USE_QOS_FROM_XML": "1"}
+    assert dds_profile_environment({"RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}) == env
+    assert dds_profile_environment({"RMW_FASTRTPS_USE_QOS_FROM_XML": "0"}) == {}
+    assert dds_profile_environment({"FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}) == {}
+    assert dds_profile_environment({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}) == {}
