@@ -149,8 +149,9 @@ def test_every_executable_has_help_naming_how_it_was_run(workspace, tmp_path):
         assert proc.stdout.startswith(f"usage: ros2 run {PACKAGE} {name}"), proc.stdout[:80]
         # --help's "docs/x.md" pointers are the installed files
         for word in proc.stdout.split():
-            if "docs/" in word and word.rstrip(".,)").endswith(".md"):
-                path = Path(word.rstrip(".,)"))
+            word = word.lstrip("(").rstrip(".,;)")  # a pointer may sit in parentheses
+            if "docs/" in word and word.endswith(".md"):
+                path = Path(word)
                 assert path.is_absolute() and path.is_file() and path.parent == docs, word
 
 

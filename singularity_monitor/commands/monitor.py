@@ -15,7 +15,8 @@ See docs/monitor.md. Ctrl-C or SIGTERM stops it (exit 0).
 With Fast DDS (the default rmw) the node runs under config/fastdds_bounded_memory.xml unless
 FASTRTPS_DEFAULT_PROFILES_FILE or RMW_FASTRTPS_USE_QOS_FROM_XML is already set: the profile
 frees each joint_states sample once it is taken, so a flood of large messages cannot grow the
-process (docs/reliability.md, "Memory under a flood"; RMW_FASTRTPS_USE_QOS_FROM_XML=0 opts out).
+process; see docs/reliability.md, "Memory under a flood". RMW_FASTRTPS_USE_QOS_FROM_XML=0 opts
+out.
 """
 from __future__ import annotations
 
