@@ -1,6 +1,5 @@
 """singularity_monitor.data.bag against independent readers (rosbags, mcap's own reader) and rclpy's
 serialiser; truncation and SIGKILL crash safety. Real files, no mocks."""
-import io
 import os
 import random
 import signal
@@ -15,8 +14,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from mcap.reader import make_reader
-from mcap.records import Chunk, Message
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap_chunks import chunk_table
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
 from rosbags.rosbag2 import Reader
@@ -370,28 +368,11 @@ def test_writer_errors(tmp_path):
 # truncation and corruption
 # --------------------------------------------------------------------------------------------
 
-def _chunks_of(path: Path):
-    """[(start, end, [(topic, log_time, data), ...])] per chunk, via mcap's own reader."""
-    data = path.read_bytes()
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    topic = {c.id: c.topic for c in summary.channels.values()}
-    out = []
-    for ci in summary.chunk_indexes:
-        rec = next(StreamReader(io.BytesIO(
-            data[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length]),
-            skip_magic=True, emit_chunks=True).records)
-        assert isinstance(rec, Chunk)
-        msgs = [(topic[m.channel_id], m.log_time, m.data) for m in breakup_chunk(rec)
-                if isinstance(m, Message)]
-        out.append((ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, msgs))
-    return out
-
 
 def test_truncated_reads_complete_chunks(bag, tmp_path):
     src = bag[0] / "demo_0.mcap"
     data = src.read_bytes()
-    chunks = _chunks_of(src)
+    chunks = chunk_table(src)
     assert len(chunks) >= 8
     rnd = random.Random(20240607)
     cuts = {int(len(data) * k / 10) for k in range(10)}
@@ -421,7 +402,7 @@ def test_corrupt_chunk_is_skipped_and_reported(bag, tmp_path):
     damaged one is reported with its byte range and log-time span (issue 10 item 6)."""
     src = bag[0] / "demo_0.mcap"
     data = bytearray(src.read_bytes())
-    chunks = _chunks_of(src)
+    chunks = chunk_table(src)
     start, end, lost = chunks[4]
     data[(start + end) // 2] ^= 0xFF
     p = tmp_path / "bad.mcap"

@@ -15,7 +15,6 @@ Commands run in-process through commands.main.main, or as subprocesses where a h
 old failure."""
 from __future__ import annotations
 
-import io
 import json
 import os
 import shutil
@@ -25,9 +24,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from cli_checks import one_line
 from mcap.reader import make_reader
-from mcap.records import Chunk, Message
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap_chunks import chunk_table
 from paths import REPO
 
 from singularity_monitor.commands.main import main
@@ -37,25 +36,6 @@ pytestmark = pytest.mark.ros
 REF = REPO / "bags" / "reference"
 REF_MCAP = REF / "reference_0.mcap"
 JS = "/joint_states"
-
-
-def chunk_table(path: Path) -> list[tuple[int, int, list[tuple[str, int, bytes]]]]:
-    """[(start, end, [(topic, log_time, data)])] per chunk of an intact file, by the mcap
-    library's own reader (independent of the package's reader)."""
-    data = path.read_bytes()
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    topic = {c.id: c.topic for c in summary.channels.values()}
-    out = []
-    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        rec = next(StreamReader(io.BytesIO(
-            data[ci.chunk_start_offset:ci.chunk_start_offset + ci.chunk_length]),
-            skip_magic=True, emit_chunks=True).records)
-        assert isinstance(rec, Chunk)
-        msgs = [(topic[m.channel_id], m.log_time, m.data) for m in breakup_chunk(rec)
-                if isinstance(m, Message)]
-        out.append((ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, msgs))
-    return out
 
 
 CHUNKS = chunk_table(REF_MCAP)
@@ -79,14 +59,6 @@ def run(capsys, *args) -> tuple[int, str, str]:
     code = main([str(a) for a in args])
     out, err = capsys.readouterr()
     return code, out, err
-
-
-def one_line(code: int, err: str, *words: str) -> str:
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w.lower() in lines[0].lower(), lines[0]
-    return lines[0]
 
 
 def margins(out: Path) -> dict[int, dict]:

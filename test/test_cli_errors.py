@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_checks import one_line
 from paths import REPO
 
 from singularity_monitor.commands.main import main
@@ -18,14 +19,6 @@ from singularity_monitor.commands.main import main
 pytestmark = pytest.mark.ros
 
 Q7 = "0.3,0.2,0.5,-1.2,0.4,-0.8,0.1"
-
-
-def one_line(code: int, err: str, *words: str) -> str:
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
-    for w in words:
-        assert w.lower() in lines[0].lower(), lines[0]
-    return lines[0]
 
 
 @pytest.mark.parametrize("args, words", [

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_checks import bad_usage
 from fast_bags import joint_states_bag, smooth_q
 from paths import REPO
 from robots import ERD_ARMS, pr2_arm_text
@@ -329,16 +330,6 @@ def test_memory_filesystem_bags(bags, refs, tmp_path):
     fs.rm("/fleet", recursive=True)
 
 
-def _bad(capsys, argv) -> str:
-    from singularity_monitor.commands.main import main
-
-    code = main(argv)
-    err = capsys.readouterr().err.strip()
-    assert code == 2, err
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    return err
-
-
 def test_command_on_a_given_scheduler_and_bad_input(bags, client, tmp_path, capsys):
     from singularity_monitor.commands.main import main
 
@@ -361,15 +352,15 @@ def test_command_on_a_given_scheduler_and_bad_input(bags, client, tmp_path, caps
     assert main(["fleet", str(bags["cut"]), "--out", str(out), "--scheduler", address,
                  "--strict"]) == 1
     assert "0 bag(s) could not be read, 1 read damaged" in capsys.readouterr().err
-    assert "no bag matches" in _bad(capsys, ["fleet", str(tmp_path / "nothing*"), "--out",
-                                             str(out), "--scheduler", address])
-    assert "ROBOT=BASE,TIP" in _bad(capsys, ["fleet", str(bags["pr2"]), "--chain", "panda",
-                                             "--out", str(out), "--scheduler", address])
-    assert "--workers" in _bad(capsys, ["fleet", str(bags["pr2"]), "--out", str(out),
-                                        "--scheduler", address, "--workers", "2"])
-    assert "cannot read URDF" in _bad(capsys, ["fleet", str(bags["pr2"]), "--out", str(out),
-                                               "--urdf", str(tmp_path / "none.urdf"),
-                                               "--base", BASE, "--tip", TIP])
+    assert "no bag matches" in bad_usage(capsys, ["fleet", str(tmp_path / "nothing*"), "--out",
+                                                  str(out), "--scheduler", address])
+    assert "ROBOT=BASE,TIP" in bad_usage(capsys, ["fleet", str(bags["pr2"]), "--chain", "panda",
+                                                  "--out", str(out), "--scheduler", address])
+    assert "--workers" in bad_usage(capsys, ["fleet", str(bags["pr2"]), "--out", str(out),
+                                             "--scheduler", address, "--workers", "2"])
+    assert "cannot read URDF" in bad_usage(capsys, ["fleet", str(bags["pr2"]), "--out", str(out),
+                                                    "--urdf", str(tmp_path / "none.urdf"),
+                                                    "--base", BASE, "--tip", TIP])
     # a robot with no chain given is that bag's error, not the run's
     assert main(["fleet", str(bags["ur5"]), "--out", str(out), "--scheduler", address]) == 0
     assert "pass --chain ur5=BASE,TIP" in _rows(out)[str(bags["ur5"])]["error"]

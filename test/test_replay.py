@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_checks import bad_usage
 from robots import PinArm, insert_virtual_chain, pin_lambda_min, pr2_arm_text
 
 pytestmark = pytest.mark.slow
@@ -306,52 +307,42 @@ def test_truncated_bag_replayed_to_last_complete_chunk(tmp_path):
     assert any(f"{400 - count} of 400" in n for n in s["notes"])
 
 
-def _bad(capsys, argv) -> str:
-    from singularity_monitor.commands.main import main
-
-    code = main(argv)
-    err = capsys.readouterr().err.strip()
-    assert code == 2, err
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    return err
-
-
 def test_bad_input(tmp_path, capsys):
     from singularity_monitor.data.bag import BagWriter
 
     out = str(tmp_path / "out")
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"this is not an mcap file at all" * 10)
-    assert "not an MCAP" in _bad(capsys, ["replay", str(junk), "--out", out])
-    assert "no such bag" in _bad(capsys, ["replay", str(tmp_path / "missing"), "--out", out])
+    assert "not an MCAP" in bad_usage(capsys, ["replay", str(junk), "--out", out])
+    assert "no such bag" in bad_usage(capsys, ["replay", str(tmp_path / "missing"), "--out", out])
 
     empty = BagWriter(tmp_path / "empty")
     empty.close()
-    assert "JointState" in _bad(capsys, ["replay", str(tmp_path / "empty"), "--out", out])
+    assert "JointState" in bad_usage(capsys, ["replay", str(tmp_path / "empty"), "--out", out])
 
     nourdf = write_bag(tmp_path / "nourdf", n=5, urdf=None)
-    assert "--urdf" in _bad(capsys, ["replay", str(nourdf), "--out", out])
+    assert "--urdf" in bad_usage(capsys, ["replay", str(nourdf), "--out", out])
 
     other = write_bag(tmp_path / "other", n=5, specials=False,
                       names=[f"joint{i}" for i in range(7)])
-    err = _bad(capsys, ["replay", str(other), "--out", out])
+    err = bad_usage(capsys, ["replay", str(other), "--out", out])
     assert "names none of the chain's joints" in err and "joint0" in err
 
     partial = write_bag(tmp_path / "partial", n=5, specials=False, names=PR2_JOINTS[:6] + ["x"])
-    assert "l_wrist_roll_joint" in _bad(capsys, ["replay", str(partial), "--out", out])
+    assert "l_wrist_roll_joint" in bad_usage(capsys, ["replay", str(partial), "--out", out])
 
     good = write_bag(tmp_path / "good", n=5, specials=False)
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    assert "cannot write" in _bad(capsys, ["replay", str(good), "--out", str(blocker / "o")])
+    assert "cannot write" in bad_usage(capsys, ["replay", str(good), "--out", str(blocker / "o")])
 
-    err = _bad(capsys, ["replay", str(good), "--out", out, "--urdf", str(junk), "--base", "a",
-                        "--tip", "b"])
+    err = bad_usage(capsys, ["replay", str(good), "--out", out, "--urdf", str(junk), "--base", "a",
+                             "--tip", "b"])
     assert "Traceback" not in err
     # a bag from another robot needs --base/--tip
     robot = write_bag(tmp_path / "robot", n=3, specials=False,
                       urdf=pr2_arm_text().replace('name="pr2_left_arm"', 'name="other"'))
-    assert "--base and --tip" in _bad(capsys, ["replay", str(robot), "--out", out])
+    assert "--base and --tip" in bad_usage(capsys, ["replay", str(robot), "--out", out])
 
 
 def test_single_mcap_and_urdf_option(tmp_path):

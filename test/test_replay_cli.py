@@ -3,6 +3,7 @@ never an option quietly ignored. Real bags; commands run in-process through comm
 from __future__ import annotations
 
 import pytest
+from cli_checks import bad_usage
 from fast_bags import joint_states_bag, pr2_q
 from robots import pr2_arm_text
 from test_replay import PR2_JOINTS
@@ -16,25 +17,14 @@ def bag(tmp_path_factory):
                             50, pr2_q())
 
 
-def _bad(capsys, argv) -> str:
-    try:
-        code = main(argv)
-    except SystemExit as exc:  # argparse's errors exit from the parser
-        code = exc.code
-    err = capsys.readouterr().err.strip()
-    assert code == 2, err
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    return err
-
-
 def test_replay_plot_location_that_the_model_lacks_is_refused(bag, tmp_path, capsys):
     # Before: exit 0, and the geometry plot of that location was silently left out.
-    err = _bad(capsys, ["replay", str(bag), "--out", str(tmp_path / "o"),
-                        "--plot-location", "bogus"])
+    err = bad_usage(capsys, ["replay", str(bag), "--out", str(tmp_path / "o"),
+                             "--plot-location", "bogus"])
     assert "--plot-location bogus" in err and "l_elbow_flex_joint" in err
     assert not (tmp_path / "o" / "margins.parquet").exists()
-    err = _bad(capsys, ["replay", str(bag), "--out", str(tmp_path / "o2"), "--locations",
-                        "none", "--plot-location", "base"])
+    err = bad_usage(capsys, ["replay", str(bag), "--out", str(tmp_path / "o2"), "--locations",
+                             "none", "--plot-location", "base"])
     assert "--plot-location base" in err
     # a location the model has: its plot is written
     assert main(["replay", str(bag), "--out", str(tmp_path / "ok"),
@@ -46,5 +36,5 @@ def test_replay_plot_location_that_the_model_lacks_is_refused(bag, tmp_path, cap
 @pytest.mark.parametrize("value", ["-1", "nan", "inf", "x"])
 def test_play_wait_for_subscribers_must_be_a_finite_nonnegative_number(bag, capsys, value):
     # Before: a plain float: -1, nan and inf were accepted.
-    err = _bad(capsys, ["play", str(bag), "--wait-for-subscribers", value])
+    err = bad_usage(capsys, ["play", str(bag), "--wait-for-subscribers", value])
     assert "--wait-for-subscribers" in err
