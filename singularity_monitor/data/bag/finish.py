@@ -26,14 +26,14 @@ from mcap.records import (
     ChunkIndex,
     DataEnd,
     Footer,
-    Message,
+    MessageIndex,
     Metadata,
     MetadataIndex,
     Schema,
     Statistics,
     SummaryOffset,
 )
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import get_chunk_data_stream
 
 from singularity_monitor.data.bag.common import MCAP_MAGIC
 
@@ -48,6 +48,10 @@ class DataScan:
     """What the data section of a file holds, from its record headers."""
     end: int = 8                                      # end of the last complete data record
     chunks: list = field(default_factory=list)        # ChunkIndex per chunk, in file order
+    #: the last chunk's message index records are incomplete (the write failed among them)
+    #: and nothing but they follow it: finish_file rewrites them (rosbags and every indexed
+    #: reader find a chunk's messages only through them)
+    reindex_last: bool = False
     metadata: list = field(default_factory=list)      # MetadataIndex per metadata record
     counts: dict = field(default_factory=dict)        # channel id -> messages
     start_ns: int | None = None
@@ -76,13 +80,21 @@ def scan_data(fd: int, limit: int) -> DataScan:
     chunk: ChunkIndex | None = None          # the chunk whose message indexes follow
     chunk_counts: dict[int, int] = {}
     indexed = False
+    after_chunk = False  # a record other than a message index follows the open chunk
 
-    def close_chunk() -> None:
+    def close_chunk(last: bool = False) -> None:
         nonlocal chunk, chunk_counts, indexed
         if chunk is None:
             return
-        if not indexed:  # no message index records (the write failed there): count inside
-            chunk_counts = _count_chunk(fd, chunk)
+        if not indexed or last:
+            # the write may have failed among the message index records: count inside the
+            # chunk, and if the indexes on disk do not cover it, have them rewritten
+            inside, _ = _index_chunk(fd, chunk)
+            counts = {cid: len(entries) for cid, entries in inside.items()}
+            if counts != chunk_counts:
+                if last and not after_chunk:
+                    scan.reindex_last = True
+                chunk_counts = counts
         for cid, n in chunk_counts.items():
             scan.counts[cid] = scan.counts.get(cid, 0) + n
         scan.chunks.append(chunk)
@@ -95,6 +107,7 @@ def scan_data(fd: int, limit: int) -> DataScan:
         body_at = pos + 9
         if opcode == Opcode.CHUNK:
             close_chunk()
+            after_chunk = False
             head = _pread(fd, min(length, 4096), body_at)
             start, end, usize, _crc, clen = struct.unpack_from("<QQQII", head, 0)
             compression = head[32:32 + clen].decode("utf-8", "replace")
@@ -113,22 +126,55 @@ def scan_data(fd: int, limit: int) -> DataScan:
             chunk_counts[cid] = chunk_counts.get(cid, 0) + nbytes // 16
             indexed = True
         elif opcode == Opcode.METADATA:
+            after_chunk = True
             (nlen,) = struct.unpack("<I", _pread(fd, 4, body_at))
             name = _pread(fd, nlen, body_at + 4).decode("utf-8", "replace")
             scan.metadata.append(MetadataIndex(offset=pos, length=9 + length, name=name))
+        elif opcode != Opcode.MESSAGE_INDEX:
+            after_chunk = True
         pos += 9 + length
         scan.end = pos
-    close_chunk()
+    close_chunk(last=True)
     return scan
 
 
-def _count_chunk(fd: int, ci: ChunkIndex) -> dict[int, int]:
+def _index_chunk(fd: int, ci: ChunkIndex) -> tuple[dict[int, list[tuple[int, int]]], int]:
+    """The message index entries (log time, offset in the uncompressed records) per channel
+    of the chunk at ``ci``, read from its content (CRC checked), and the chunk's end offset."""
     body = _pread(fd, ci.chunk_length - 9, ci.chunk_start_offset + 9)
-    counts: dict[int, int] = {}
-    for rec in breakup_chunk(Chunk.read(ReadDataStream(io.BytesIO(body))), validate_crc=True):
-        if isinstance(rec, Message):
-            counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
-    return counts
+    stream, length = get_chunk_data_stream(Chunk.read(ReadDataStream(io.BytesIO(body))),
+                                           validate_crc=True)
+    entries: dict[int, list[tuple[int, int]]] = {}
+    while stream.count < length:
+        at = stream.count
+        opcode = stream.read1()
+        size = stream.read8()
+        if opcode == Opcode.MESSAGE:
+            cid = stream.read2()
+            stream.read4()  # sequence
+            log_time = stream.read8()
+            entries.setdefault(cid, []).append((log_time, at))
+            stream.read(size - 14)
+        else:
+            stream.read(size)
+    return entries, ci.chunk_start_offset + ci.chunk_length
+
+
+def _reindex_last(fd: int, scan: DataScan) -> None:
+    """Write the last chunk's message index records afresh right after it (as mcap's writer
+    does: one record per channel, entries in write order), replacing the partial ones."""
+    chunk = scan.chunks[-1]
+    entries, end = _index_chunk(fd, chunk)
+    os.ftruncate(fd, end)
+    scan.end = end  # until the new records are on disk, the file ends on the chunk
+    b = RecordBuilder()
+    chunk.message_index_offsets = {}
+    for cid in sorted(entries):
+        chunk.message_index_offsets[cid] = end + b.count
+        MessageIndex(channel_id=cid, records=entries[cid]).write(b)
+    chunk.message_index_length = b.count
+    scan.end = _write_all(fd, b.end(), end)
+    scan.reindex_last = False
 
 
 def _write_all(fd: int, data: bytes, offset: int) -> int:
@@ -149,8 +195,10 @@ def finish_file(fd: int, limit: int, schemas: list[Schema], channels: list[Chann
     readable up to its last complete chunk)."""
     scan = scan_data(fd, limit)
     os.ftruncate(fd, scan.end)
-    pos = scan.end
     try:
+        if scan.reindex_last:
+            _reindex_last(fd, scan)
+        pos = scan.end
         b = RecordBuilder()
         if metadata is not None:
             metadata = metadata(scan)

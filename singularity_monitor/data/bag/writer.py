@@ -10,11 +10,11 @@ What a failure of the file system leaves (details and tests: docs/reliability.md
   by this package, the ``mcap`` library and rosbags. :attr:`BagWriter.failure` says why; every
   later :meth:`BagWriter.write` raises :class:`BagError` with that reason (the recorder counts
   them as dropped).
-* **The reserve**: a hidden preallocated file ``.<bag>_0.mcap.reserve`` (64 KiB plus ~300
-  bytes per chunk written, grown as the bag grows) holds the space the summary and
-  metadata.yaml need; it is released just before they are written, and removed on close. If
-  it cannot grow, the disk is as good as full: the writer stops then, while the reserve
-  still fits everything.
+* **The reserve**: a hidden preallocated file ``.<bag>_0.mcap.reserve`` (64 KiB, room for the
+  open chunk's message index, and ~300 bytes per chunk written, grown as the bag grows) holds
+  the space the summary, the last chunk's message index and metadata.yaml need; it is released
+  just before they are written, and removed on close. If it cannot grow, the disk is as good
+  as full: the writer stops then, while the reserve still fits everything.
 * **fsync** (``fsync=``): ``"none"`` (what the OS does: a power cut may lose what it had not
   written yet), ``"chunk"`` (every chunk is fsync'd as it is written: a power cut loses at most
   the open chunk, like SIGKILL), ``"close"`` (default: the finished file, metadata.yaml and the
@@ -50,6 +50,12 @@ FSYNC_POLICIES = ("none", "chunk", "close")
 RESERVE_BASE = 64 * 1024
 RESERVE_PER_CHUNK = 320
 RESERVE_PER_TOPIC = 8 * 1024
+#: Smallest MCAP message record (opcode, length, channel id, sequence, two stamps) and the size
+#: of a message index entry: the open chunk's message index needs at most
+#: chunk_size / MESSAGE_RECORD_MIN entries, which the reserve holds too, so that a chunk whose
+#: index the full disk cut off gets it rewritten (finish.py) and indexed readers see it.
+MESSAGE_RECORD_MIN = 31
+INDEX_ENTRY = 16
 
 
 class _OSFile:
@@ -169,6 +175,7 @@ class BagWriter:
         self.failure: str | None = None     # why writing stopped early, one line
         self.dropped = 0                       # write() calls refused after a failure
         self._chunks = 0
+        self._index_reserve = INDEX_ENTRY * (chunk_size // MESSAGE_RECORD_MIN + 1)
         self._reserve = _Reserve(self.directory / f".{self.file_name}.reserve")
         if reserve and not self._reserve.ensure(self._reserve_needed()):
             self._reserve.release()
@@ -177,7 +184,7 @@ class BagWriter:
             except OSError:
                 pass
             raise BagError(f"{self.directory}: no space for the bag's reserve "
-                           f"({RESERVE_BASE} bytes): the file system is full")
+                           f"({self._reserve_needed()} bytes): the file system is full")
         self._file = _OSFile(self.path)
         self._writer = Writer(
             self._file, chunk_size=chunk_size, compression=comp[compression],
@@ -361,7 +368,8 @@ class BagWriter:
             self._chunk_written_locked()
 
     def _reserve_needed(self) -> int:
-        return RESERVE_BASE + RESERVE_PER_TOPIC * len(getattr(self, "_topics", {})) \
+        return RESERVE_BASE + self._index_reserve \
+            + RESERVE_PER_TOPIC * len(getattr(self, "_topics", {})) \
             + RESERVE_PER_CHUNK * self._chunks
 
     def _chunk_written_locked(self) -> None:
