@@ -143,6 +143,7 @@ setup(
             f"validate = {PACKAGE}.commands.main:validate_main",
             f"demo = {PACKAGE}.commands.main:demo_main",
             f"record = {PACKAGE}.commands.main:record_main",
+            f"repair = {PACKAGE}.commands.main:repair_main",
             f"fleet = {PACKAGE}.commands.main:fleet_main",
         ],
     },

@@ -28,6 +28,7 @@ COMMANDS = {
     "validate": "the paper's Sec. VI on a bag: bottlenecks, offsets and exact margins",
     "demo": "tracer + monitor for one period of the curve, recorded to bags/demo",
     "record": "record topics into a rosbag2 MCAP bag (the monitor's by default)",
+    "repair": "finish a bag a killed or size-limited recorder left without its summary",
     "fleet": "replay many bags on a Dask cluster: Parquet dataset, fleet summary and report",
 }
 #: commands that start rclpy and accept ROS arguments after --ros-args.

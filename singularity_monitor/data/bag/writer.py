@@ -456,29 +456,7 @@ class BagWriter:
         return {by_id[c]: n for c, n in scan.counts.items() if c in by_id}
 
     def _write_metadata_yaml(self, info: dict) -> None:
-        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False,
-                              default_flow_style=False)
-        tmp = self.directory / "metadata.yaml.tmp"
-        try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-            try:
-                data = memoryview(text.encode("utf-8"))
-                while data:
-                    data = data[os.write(fd, data):]
-                if self.fsync != "none":
-                    os.fsync(fd)
-            finally:
-                os.close(fd)
-            tmp.replace(self.directory / "metadata.yaml")
-        except OSError:
-            tmp.unlink(missing_ok=True)
-            raise
-        if self.fsync != "none":
-            dfd = os.open(self.directory, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
+        write_metadata_yaml(self.directory, info, self.fsync != "none")
 
     def _metadata(self, counts: dict | None = None, scan=None) -> dict:
         """metadata.yaml's rosbag2_bagfile_information; ``counts``/``scan``: what a finished
@@ -490,38 +468,81 @@ class BagWriter:
         else:
             start = self._start or 0
             duration = (self._end - self._start) if self._start is not None else 0
-        total = sum(counts.values())
-        return {
-            "version": 9,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
+        topics = [BagTopic(t.name, t.msg_type, t.qos, t.type_hash) for t in self._topics.values()]
+        return bagfile_information(self.file_name, topics, counts, start, duration)
+
+
+@dataclass(frozen=True)
+class BagTopic:
+    """One topic as metadata.yaml lists it."""
+    name: str
+    msg_type: str
+    qos: list[dict]
+    type_hash: str = ""
+
+
+def bagfile_information(file_name: str, topics: list[BagTopic], counts: dict[str, int],
+                        start: int, duration: int) -> dict:
+    """metadata.yaml's ``rosbag2_bagfile_information`` (version 9) for one MCAP file."""
+    total = sum(counts.get(t.name, 0) for t in topics)
+    return {
+        "version": 9,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": total,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": t.name,
+                    "type": t.msg_type,
+                    "serialization_format": "cdr",
+                    "offered_qos_profiles": t.qos,
+                    "type_description_hash": t.type_hash,
+                },
+                "message_count": counts.get(t.name, 0),
+            }
+            for t in topics
+        ],
+        "compression_format": "",
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [{
+            "path": file_name,
             "starting_time": {"nanoseconds_since_epoch": start},
+            "duration": {"nanoseconds": duration},
             "message_count": total,
-            "topics_with_message_count": [
-                {
-                    "topic_metadata": {
-                        "name": t.name,
-                        "type": t.msg_type,
-                        "serialization_format": "cdr",
-                        "offered_qos_profiles": t.qos,
-                        "type_description_hash": t.type_hash,
-                    },
-                    "message_count": counts.get(t.name, 0),
-                }
-                for t in self._topics.values()
-            ],
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [self.file_name],
-            "files": [{
-                "path": self.file_name,
-                "starting_time": {"nanoseconds_since_epoch": start},
-                "duration": {"nanoseconds": duration},
-                "message_count": total,
-            }],
-            "custom_data": {},
-            "ros_distro": "jazzy",
-        }
+        }],
+        "custom_data": {},
+        "ros_distro": "jazzy",
+    }
+
+
+def write_metadata_yaml(directory: Path, info: dict, fsync: bool) -> None:
+    """metadata.yaml written through a temporary file and a rename (never half a file)."""
+    text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False,
+                          default_flow_style=False)
+    tmp = directory / "metadata.yaml.tmp"
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            data = memoryview(text.encode("utf-8"))
+            while data:
+                data = data[os.write(fd, data):]
+            if fsync:
+                os.fsync(fd)
+        finally:
+            os.close(fd)
+        tmp.replace(directory / "metadata.yaml")
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
+    if fsync:
+        dfd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
 
 
 def _why(exc: OSError) -> str:
