@@ -21,6 +21,8 @@ Modules: :mod:`.msgdef` (message definitions), :mod:`.qos` (offered_qos_profiles
 :mod:`.codec` (CDR without rclpy), :mod:`.writer` (BagWriter), :mod:`.reader` (BagReader),
 :mod:`.scan` (the compiled chunk-record scanner the reader uses).
 """
+from singularity_monitor.data.bag.batch import BagStorage, MessageBatch, ReadReport
+from singularity_monitor.data.bag.chunk_ranges import ChunkInfo, clean_boundaries
 from singularity_monitor.data.bag.codec import encode
 from singularity_monitor.data.bag.common import (
                                                  DEFAULT_CHUNK_INTERVAL_S,
@@ -29,14 +31,7 @@ from singularity_monitor.data.bag.common import (
 )
 from singularity_monitor.data.bag.msgdef import message_definition
 from singularity_monitor.data.bag.qos import normalize_qos, qos_profiles_yaml
-from singularity_monitor.data.bag.reader import (
-                                                 BagReader,
-                                                 BagStorage,
-                                                 ChunkInfo,
-                                                 MessageBatch,
-                                                 ReadReport,
-                                                 clean_boundaries,
-)
+from singularity_monitor.data.bag.reader import BagReader
 from singularity_monitor.data.bag.writer import BagWriter
 
 __all__ = [

@@ -61,6 +61,13 @@ class DataScan:
     def message_count(self) -> int:
         return sum(self.counts.values())
 
+    @property
+    def start_and_duration(self) -> tuple[int, int]:
+        """(first log time, last - first) in ns, (0, 0) without messages: metadata.yaml's."""
+        if self.start_ns is None or self.end_ns is None:
+            return 0, 0
+        return self.start_ns, self.end_ns - self.start_ns
+
 
 def _pread(fd: int, n: int, offset: int) -> bytes:
     out = b""
@@ -201,11 +208,10 @@ def finish_file(fd: int, limit: int, schemas: list[Schema], channels: list[Chann
         pos = scan.end
         b = RecordBuilder()
         if metadata is not None:
-            metadata = metadata(scan)
+            record = metadata(scan)
             meta_at = pos
-            metadata.write(b)
-            scan.metadata.append(MetadataIndex(offset=meta_at, length=b.count,
-                                               name=metadata.name))
+            record.write(b)
+            scan.metadata.append(MetadataIndex(offset=meta_at, length=b.count, name=record.name))
         DataEnd(data_section_crc=0).write(b)
         pos = _write_all(fd, b.end(), pos)
         summary_start = pos

@@ -108,9 +108,7 @@ def repair_bag(directory: str | os.PathLike) -> RepairResult:
 
     def info(scan: DataScan) -> dict:
         counts = {names[cid]: n for cid, n in scan.counts.items() if cid in names}
-        start = scan.start_ns or 0
-        duration = (scan.end_ns - scan.start_ns) if scan.start_ns is not None else 0
-        return bagfile_information(path.name, topics, counts, start, duration)
+        return bagfile_information(path.name, topics, counts, *scan.start_and_duration)
 
     def rosbag2_record(scan: DataScan) -> Metadata:  # as the writer's close() adds it
         return Metadata(name="rosbag2", metadata={"serialized_metadata": yaml.safe_dump(

@@ -40,7 +40,7 @@ def scan_records(buf, opcode, start, length, channel, log_time):
                 t |= np.uint64(buf[body + 6 + i]) << np.uint64(8 * i)
             log_time[k] = np.int64(t)
         k += 1
-        p = body + ln
+        p = body + int(ln)
     return k
 
 

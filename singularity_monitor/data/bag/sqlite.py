@@ -1,6 +1,6 @@
 """rosbag2 SQLite3 bags (``.db3``, the default storage before Jazzy) read through ``rosbags``.
 
-:class:`Db3Storage` is the :class:`~singularity_monitor.data.bag.reader.BagStorage` of a
+:class:`Db3Storage` is the :class:`~singularity_monitor.data.bag.batch.BagStorage` of a
 ``.db3`` bag: a bag directory (its metadata.yaml, already checked by the reader, and every
 compression mode rosbags handles) through ``rosbags.rosbag2.Reader``, a lone ``.db3`` file
 through rosbags' storage reader. Messages come per file in timestamp order (what rosbag2
@@ -13,12 +13,13 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from mcap.records import Schema
 
+from singularity_monitor.data.bag.batch import MessageBatch, ReadReport
 from singularity_monitor.data.bag.common import BagError
-from singularity_monitor.data.bag.reader import MessageBatch, ReadReport
 
 __all__ = ["Db3Storage"]
 
@@ -42,18 +43,24 @@ class Db3Storage:
                            f"{type(exc).__name__}: {exc}".splitlines()[0]) from None
 
     def _open(self) -> None:
+        reader: Any
         if self.path.is_dir():
             from rosbags.rosbag2 import Reader
 
-            self._reader = Reader(self.path)
+            reader = Reader(self.path)
         else:
             from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 
-            self._reader = Sqlite3Reader(self.path)
+            reader = Sqlite3Reader(self.path)
+        self._reader = reader
         self._reader.open()
         self._connections = list(self._reader.connections)
         self._schemas: dict[str, Schema | None] = {}
         self._counts: dict[str, int] | None = None
+
+    def channel_metadata(self) -> dict[str, dict]:
+        """MCAP channel metadata: none in a SQLite3 bag."""
+        return {}
 
     def _schema(self, conn) -> Schema | None:
         """The connection's ros2msg definition as an MCAP Schema (the bag's own, else the

@@ -29,6 +29,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, cast
 
 import yaml
 from mcap.records import Channel, Metadata, Schema
@@ -187,7 +188,8 @@ class BagWriter:
                            f"({self._reserve_needed()} bytes): the file system is full")
         self._file = _OSFile(self.path)
         self._writer = Writer(
-            self._file, chunk_size=chunk_size, compression=comp[compression],
+            cast(IO[bytes], self._file),  # _OSFile has the write() and tell() mcap uses
+            chunk_size=chunk_size, compression=comp[compression],
             index_types=IndexType.ALL, use_chunking=True,
         )
         self._library = "singularity_monitor bag.py (mcap-python)"
@@ -269,7 +271,7 @@ class BagWriter:
             elif self._open_since is None:
                 self._open_since = time.monotonic_ns()
                 self._open_first_log = log_time_ns
-            elif (log_time_ns - self._open_first_log >= self._chunk_interval_ns
+            elif (log_time_ns - (self._open_first_log or 0) >= self._chunk_interval_ns
                   or time.monotonic_ns() - self._open_since >= self._chunk_interval_ns):
                 self._flush_locked()
 
@@ -463,11 +465,11 @@ class BagWriter:
         file really holds after a failure (else what was written)."""
         counts = counts if counts is not None else {n: t.count for n, t in self._topics.items()}
         if scan is not None:
-            start = scan.start_ns or 0
-            duration = (scan.end_ns - scan.start_ns) if scan.start_ns is not None else 0
+            start, duration = scan.start_and_duration
         else:
             start = self._start or 0
-            duration = (self._end - self._start) if self._start is not None else 0
+            duration = (self._end - self._start) \
+                if self._start is not None and self._end is not None else 0
         topics = [BagTopic(t.name, t.msg_type, t.qos, t.type_hash) for t in self._topics.values()]
         return bagfile_information(self.file_name, topics, counts, start, duration)
 
