@@ -10,6 +10,11 @@ against the layer order:
 A module may import its own layer and any layer below it; `offline` and `live` are siblings
 and may not import each other. No module outside `ros` and `commands` may import rclpy or a
 ROS message package, and a fresh interpreter that imports every one of them has no rclpy.
+
+No two modules import each other, directly or through others (issue 21): the graph of every
+import (module level and inside functions, `from pkg import submodule` as an edge to the
+submodule) has no cycle. A package's ``__init__`` re-exporting its submodules is an edge like
+any other, so a submodule importing from its own package's ``__init__`` is a cycle too.
 """
 from __future__ import annotations
 
@@ -75,6 +80,74 @@ def _imports(module: str) -> list[tuple[str, int]]:
 
 
 MODULES = _modules()
+
+
+def _module_edges(module: str, modules: set[str]) -> set[str]:
+    """The package modules ``module`` imports: ``from a.b import c`` is a.b.c when that is a
+    module, else a.b; an import of something that is not a module of the walk is dropped."""
+    out = set()
+    for target, _line in _imports(module):
+        if not target.startswith(PACKAGE):
+            continue
+        out.add(target)
+    tree = ast.parse(_source(module).read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            for a in node.names:
+                if f"{node.module}.{a.name}" in modules:
+                    out.discard(node.module)  # `from pkg import submodule`: the submodule
+                    out.add(f"{node.module}.{a.name}")
+    return {m for m in out if m in modules and m != module}
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_cycles():
+    modules = set(MODULES)
+    graph = {m: _module_edges(m, modules) for m in MODULES}
+    assert import_cycles(graph) == []
+
+
+def test_a_cycle_hidden_in_a_function_is_caught():
+    """The check itself can fail: a cycle through an import deferred into a function, and a
+    longer one, are found (as the margins -> certified -> exact -> margins one was)."""
+    assert import_cycles({"a": {"b"}, "b": {"a"}, "c": set()}) == [["a", "b"]]
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set()}) == \
+        [["a", "b", "c"]]
+    assert import_cycles({"a": {"b"}, "b": set()}) == []
 
 
 def test_the_walk_finds_every_layer():
