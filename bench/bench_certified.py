@@ -23,7 +23,6 @@ import numba
 import numpy as np
 
 from singularity_monitor import resources
-from singularity_monitor.core import certified_kernels as CK
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core.certified import CertifiedModel, Uncertainty
 from singularity_monitor.core.margins import MarginModel, MarginSettings
@@ -88,7 +87,7 @@ def main() -> int:
                          cm._locs, eig, dcol, mcol, dloc, mloc)
 
     def tick_kernel(q):
-        CK.tick_kernel(q, *targs, eig, dcol, mcol, dloc, mloc, radius, lamprime, box)
+        tick_kernel(q, *targs, eig, dcol, mcol, dloc, mloc, radius, lamprime, box)
 
     rows = []
     for label, fn, data in (

@@ -25,6 +25,21 @@ import pytest
 from independent import IndependentArm, box_samples, segment_samples
 from robots import ERD_ARMS, PinArm, arm_case, location_link, our_chain, random_configurations
 
+from singularity_monitor.core.kernels.bounds import (
+    bound_c,
+    bound_dprime,
+    bound_dprime_bisect,
+    dprime_holds,
+)
+from singularity_monitor.core.kernels.common import (
+    EXACT_FOUND,
+    EXACT_NOT_REACHED,
+    EXACT_TOUCH,
+    SAFETY,
+)
+from singularity_monitor.core.kernels.exact_stepping import _exact_direction_certified
+from singularity_monitor.core.kernels.radii import single_radius, spectrum
+
 pytestmark = pytest.mark.slow
 
 REFS = ("spatial", "end_effector")
@@ -289,7 +304,7 @@ ACCEPTED = [(ref, rows) for ref in REFS for rows in ROWS
 @pytest.mark.parametrize("name", ["pr2", "generated", "kinova"])
 @pytest.mark.parametrize("ref, rows", ACCEPTED)
 def test_element_derivatives_match_finite_differences(name, ref, rows):
-    """lambda'_e, ||D_e||_F and b_ke of the kernel (certified_kernels module docstring:
+    """lambda'_e, ||D_e||_F and b_ke of the kernel (kernels.element_terms module docstring:
     spatial D_e = ad J_dn; end effector D_e = U_e J^ + ad J^_dn by the product rule on
     J_ee = A(p) J) against central differences of the independent Jacobian."""
     from independent import ROWS as IR
@@ -440,8 +455,6 @@ def test_first_order_outputs_equal_margin_model():
 def test_bounds_c_and_dprime_are_certified():
     """bound_c solves s a + s^2/2 (b0 + s b1) <= rho from below; bound_dprime never exceeds
     the scale where D' (as CERTIFIED.md states it) stops holding, and passes it."""
-    from singularity_monitor.core import certified_kernels as CK
-
     rng = np.random.default_rng(3)
     for _ in range(3000):
         r = int(rng.choice([3, 6]))
@@ -452,11 +465,11 @@ def test_bounds_c_and_dprime_are_certified():
         b0, b1 = 10 ** rng.uniform(-2, 2), rng.choice([0.0, 10 ** rng.uniform(-3, 1)])
         bk = 10 ** rng.uniform(-4, 0, r)
         rho = math.sqrt(lam[0]) - math.sqrt(lam0)
-        s = CK.bound_c(rho, a, b0, b1)
+        s = bound_c(rho, a, b0, b1)
         assert s * a + 0.5 * s * s * (b0 + s * b1) <= rho * (1 + 1e-12)
-        sd = CK.bound_dprime(delta, L, a, b0, b1, bk, lam, lam0, 12)
-        assert sd == 0.0 or CK.dprime_holds(sd, delta, L, a, b0, b1, bk, lam, lam0)
-        assert sd <= CK.bound_dprime_bisect(delta, L, a, b0, b1, bk, lam, lam0, 60) * (1 + 1e-9)
+        sd = bound_dprime(delta, L, a, b0, b1, bk, lam, lam0, 12)
+        assert sd == 0.0 or dprime_holds(sd, delta, L, a, b0, b1, bk, lam, lam0)
+        assert sd <= bound_dprime_bisect(delta, L, a, b0, b1, bk, lam, lam0, 60) * (1 + 1e-9)
 
 
 def test_inside_the_region_and_lambda0_zero():
@@ -960,11 +973,9 @@ def test_published_certificates_hold_at_a_repeated_lambda_min(ref, scale):
                                            ("generated", "end_effector", "translation"),
                                            ("kinova", "spatial", "rotation")])
 def test_single_radius_equals_the_vectorised_radii(name, ref, rows):
-    """certified_kernels keeps two copies of max(C, D') for one element: _radii (the tick's
-    vectorised loops, _relaxed_lane) and _single_radius (_single_relaxed; the exact search's
+    """kernels.radii keeps two copies of max(C, D') for one element: element_radii (the tick's
+    vectorised loops, _relaxed_lane) and single_radius (_single_relaxed; the exact search's
     fallback steps by it). Kept apart for speed (docs/design.md): they must agree."""
-    from singularity_monitor.core import certified_kernels as CK
-
     cm, lam0, qs = case(name, ref, rows)
     chain, _ = arm(name)
     more = np.vstack([qs, random_configurations(chain, _rng("single", name, ref, rows), 12)])
@@ -973,14 +984,14 @@ def test_single_radius_equals_the_vectorised_radii(name, ref, rows):
         res = cm.evaluate(q, exact=False, witness=False)
         eq = cm.element_quantities(q)
         lam = eq["eigenvalues"]
-        delta = lam[0] - lam0 - CK.SAFETY * max(1.0, abs(lam[-1]))
+        delta = lam[0] - lam0 - SAFETY * max(1.0, abs(lam[-1]))
         if delta <= 0:
             continue
         rho = math.sqrt(lam0 + delta) - math.sqrt(lam0)
         spec, inv = np.empty(9), np.empty(len(lam))
-        CK._spectrum(lam, lam0, spec, inv)
+        spectrum(lam, lam0, spec, inv)
         for e in np.flatnonzero(~cm.cannot_change):
-            r1 = CK._single_radius(delta, rho, spec, inv, eq["dlambda"][e], eq["frobenius"][e],
+            r1 = single_radius(delta, rho, spec, inv, eq["dlambda"][e], eq["frobenius"][e],
                                    eq["n_path"][e], np.ascontiguousarray(eq["b"][e]))
             assert r1 == pytest.approx(res.certified[e], rel=1e-12, abs=0), cm.names[e]
             compared += 1
@@ -995,7 +1006,6 @@ def test_exact_fallback_finds_the_same_crossings(name, ref, rows):
     directly on every joint both ways: the main search's margins (to a few tol, never above),
     and each is a crossing of the independent lambda_min (above lambda_0 on a dense scan
     before it, below just after it)."""
-    from singularity_monitor.core import certified_kernels as CK
     from singularity_monitor.core import kinematics as K
 
     cm, lam0, qs = case(name, ref, rows)
@@ -1013,16 +1023,16 @@ def test_exact_fallback_finds_the_same_crossings(name, ref, rows):
         for c in range(n):
             rng_c = cm.uncertainty.translation_range if prismatic[c] else math.pi
             for sign, main in ((1.0, ex.plus[c]), (-1.0, ex.minus[c])):
-                val, status, _ = CK._exact_direction_certified(
+                val, status, _ = _exact_direction_certified(
                     jac, p0, np.ascontiguousarray(jac[:, c]), c + 1, bool(prismatic[c]), sign,
                     refc, rows_i, lam0, rng_c, cm.exact_tol, cm.exact_maxit, 0.0)
                 if math.isinf(main):
-                    assert math.isinf(val) and status == CK.EXACT_NOT_REACHED
+                    assert math.isinf(val) and status == EXACT_NOT_REACHED
                     continue
                 # within a few tol of the main search's crossing and never beyond it; a crossing
                 # where lambda_min falls slowly can end as a "touch" (within SAFETY of lambda_0
                 # at a point the certified step cannot leave), its value 1e-10 short of it
-                assert status in (CK.EXACT_FOUND, CK.EXACT_TOUCH)
+                assert status in (EXACT_FOUND, EXACT_TOUCH)
                 assert main - 1e-8 <= val <= main + 1e-9
                 d = np.zeros((402, n))
                 d[:400, c] = sign * np.linspace(0.0, val - 1e-7, 400)

@@ -16,7 +16,7 @@ import numpy as np
 
 from singularity_monitor.commands.common import add_model_arguments, build_model
 from singularity_monitor.core.certified import OUTCOMES
-from singularity_monitor.core.certified_kernels import NOT_CERTIFIED, UNSAFE
+from singularity_monitor.core.kernels.common import NOT_CERTIFIED, UNSAFE
 from singularity_monitor.errors import UsageError
 
 

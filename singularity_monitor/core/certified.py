@@ -29,7 +29,7 @@ Per element, three numbers (all in the element's unit):
   element that provably cannot change J (``cm.cannot_change``: K_e = 0 in constants.py, e.g. a
   geometry error after the last joint with the spatial reference, the last joint with the
   spatial reference, a translation with rows = rotation). Never NaN: the single-element radii
-  bound the second derivative along the element's own path (certified_kernels._element), which
+  bound the second derivative along the element's own path (kernels.element_terms.element), which
   needs no joint limits; non-finite kinematics raise KinematicsError instead.
 
 For the uncertainty box (every joint by up to ``joint``, every t* by ``translation``, every r* by
@@ -48,7 +48,7 @@ box status (N,), lambda_min, and with ``first_order=True`` the first-order margi
 (N, E); with ``keep_witness=True`` the witness points (N, E). Exact margins in batch:
 ``exact_batch`` (a loop, about 1 ms per configuration).
 
-Kernels (for a tick that wants one call): ``certified_kernels.tick_kernel(q, *cm.tick_args(),
+Kernels (for a tick that wants one call): ``kernels.tick.tick_kernel(q, *cm.tick_args(),
 eig, dcol, mcol, dloc, mloc, radius, lamprime, box)`` writes exactly ``margins_kernel``'s
 outputs (bit for bit) plus the radii and box = [scale, scale_C, scale_D', status];
 ``tick_batch_kernel`` over rows; ``warm_up()`` compiles them.
@@ -65,9 +65,20 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from singularity_monitor.core import certified_kernels as CK
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core.constants import ChainConstants, chain_constants
+from singularity_monitor.core.kernels.common import (
+    BOX_NO_CONSTANTS,
+    BOX_OK,
+    BOX_OUTSIDE_LIMITS,
+    CERTIFIED,
+    EXACT_NOT_REACHED,
+    NOT_CERTIFIED,
+    UNSAFE,
+)
+from singularity_monitor.core.kernels.radii import pack_certified
+from singularity_monitor.core.kernels.tick import element_kernel, tick_batch_kernel, tick_kernel
+from singularity_monitor.core.kernels.witness import witness_batch_kernel, witness_kernel
 from singularity_monitor.errors import KinematicsError, ModelError
 
 if TYPE_CHECKING:  # margins and exact import this module at run time
@@ -88,7 +99,7 @@ EXACT_MAXIT = 20000
 WITNESS_STEPS = 6
 
 _BOX_REASONS = {
-    CK.BOX_OUTSIDE_LIMITS: "a prismatic joint is beyond its position limits, which the box "
+    BOX_OUTSIDE_LIMITS: "a prismatic joint is beyond its position limits, which the box "
                            "constants (CERTIFIED.md §3) assume",
 }
 _EXACT_STATUS = ("found", "not_reached", "inside", "unresolved", "touch")
@@ -97,18 +108,18 @@ _EMPTY = np.empty(0)
 
 def box_outcome(lambda_min, lambda_0: float, scale):
     """The box's outcome code (CERTIFIED.md §4) from lambda_min and the certified scale, for
-    one configuration (0-d result) or many (arrays): CK.UNSAFE where the nominal configuration
-    is inside the region (a point of every box), else CK.CERTIFIED where scale >= 1, else
-    CK.NOT_CERTIFIED (a NaN scale too). The one rule: a witness search (CertifiedModel) can
+    one configuration (0-d result) or many (arrays): UNSAFE where the nominal configuration
+    is inside the region (a point of every box), else CERTIFIED where scale >= 1, else
+    NOT_CERTIFIED (a NaN scale too). The one rule: a witness search (CertifiedModel) can
     only turn NOT_CERTIFIED into UNSAFE afterwards.
 
     With lambda_0 <= 0 the region {lambda_min < lambda_0} of a positive semi-definite J J^T is
     empty, so nothing is inside it: a lambda_min that rounds slightly below 0 (a rank-deficient
     chain) is not "unsafe", and the kernel's certificate there (scale inf) decides."""
     if lambda_0 > 0.0:
-        return np.where(lambda_min < lambda_0, CK.UNSAFE,
-                        np.where(scale >= 1.0, CK.CERTIFIED, CK.NOT_CERTIFIED))
-    return np.where(scale >= 1.0, CK.CERTIFIED, CK.NOT_CERTIFIED)
+        return np.where(lambda_min < lambda_0, UNSAFE,
+                        np.where(scale >= 1.0, CERTIFIED, NOT_CERTIFIED))
+    return np.where(scale >= 1.0, CERTIFIED, NOT_CERTIFIED)
 
 
 def _nonneg(value: float, what: str) -> float:
@@ -189,7 +200,7 @@ class ExactResult:
     @property
     def not_reached(self) -> np.ndarray:
         """No crossing within the range in either direction (value inf)."""
-        return (self.status == CK.EXACT_NOT_REACHED).all(axis=1)
+        return (self.status == EXACT_NOT_REACHED).all(axis=1)
 
     def status_names(self) -> list[tuple[str, str]]:
         return [(_EXACT_STATUS[a], _EXACT_STATUS[b]) for a, b in self.status]
@@ -250,7 +261,7 @@ class BatchCertified:
     dlambda: np.ndarray | None      # (N, E) likewise (lambda' of eq. 11 / 14)
     radius: np.ndarray         # (N, E) certified radii
     box_scale: np.ndarray      # (N,)
-    box_status: np.ndarray     # (N,) CK.BOX_* codes
+    box_status: np.ndarray     # (N,) kernels.common.BOX_* codes
     outcome: np.ndarray        # (N,) 0 certified, 1 not_certified, 2 unsafe
     witness_lambda: np.ndarray  # (N,) lambda_min at the witness search's best point, or NaN
     witness_delta: np.ndarray | None = None  # (N, E) that point (element order), or None
@@ -262,7 +273,7 @@ class CertifiedModel:
 
     Static facts: ``names``, ``units``, ``weights`` (E,), ``cannot_change`` (E,) bool,
     ``reasons`` (E,) (None, or why an element's global constants are unbounded - the
-    single-element radii never need them, see certified_kernels._element), ``box_reason``
+    single-element radii never need them, see kernels.element_terms.element), ``box_reason``
     (None, or why the box has no certificate), ``constants`` (CERTIFIED.md §3).
     """
 
@@ -304,7 +315,7 @@ class CertifiedModel:
                              "global bound unbounded: " + ", ".join(self.constants.unlimited)
                              + " has no position limits" for e in range(table.size))
         self.b0, self.b1, self.box_reason = self.constants.box(self._w)
-        self._box_static = CK.BOX_OK if self.box_reason is None else CK.BOX_NO_CONSTANTS
+        self._box_static = BOX_OK if self.box_reason is None else BOX_NO_CONSTANTS
         # positions are compared with the limits in metres (a prismatic joint's position is
         # never scaled by length_scale; constants.reach is a length in the scaled unit)
         self._limit = np.where(chain.is_prismatic, self.constants.limit[:n], np.inf)
@@ -328,9 +339,9 @@ class CertifiedModel:
         return q
 
     def tick_args(self) -> tuple:
-        """The static arguments of certified_kernels.tick_kernel after q."""
+        """The static arguments of kernels.tick.tick_kernel after q."""
         twists, frames0, tip0, prismatic, real = self._arrays
-        cert = CK.pack_certified(self._w, self.cannot_change, self.b0, self.b1,
+        cert = pack_certified(self._w, self.cannot_change, self.b0, self.b1,
                                  self._box_static, self._limit)
         return (twists, frames0, tip0, prismatic, real, self._rows, self._reference,
                 self.lambda_0, self._locs, cert)
@@ -348,9 +359,9 @@ class CertifiedModel:
         return self._aug
 
     def _box_reason(self, status: int) -> str | None:
-        if status == CK.BOX_OK:
+        if status == BOX_OK:
             return None
-        if status == CK.BOX_NO_CONSTANTS:
+        if status == BOX_NO_CONSTANTS:
             return self.box_reason
         return _BOX_REASONS[status]
 
@@ -365,7 +376,7 @@ class CertifiedModel:
         buf = np.empty(nr + 3 * E + 4)
         eig, dl, fo = buf[:nr], buf[nr:nr + E], buf[nr + E:nr + 2 * E]
         radius, box = buf[nr + 2 * E:nr + 3 * E], buf[nr + 3 * E:]
-        mult = CK.tick_kernel(q, *self._tick, eig, dl[:m], fo[:m],
+        mult = tick_kernel(q, *self._tick, eig, dl[:m], fo[:m],
                               dl[m:].reshape(nl, 6), fo[m:].reshape(nl, 6), radius, _EMPTY,
                               box)
         if not math.isfinite(eig[0]) or np.isnan(radius).any():
@@ -378,10 +389,10 @@ class CertifiedModel:
         wit = None
         code = int(box_outcome(eig[0], self.lambda_0, scale))
         outcome = OUTCOMES[code]
-        if code == CK.UNSAFE:
+        if code == UNSAFE:
             wit = Witness(np.zeros(m), np.zeros(6 * nl), float(eig[0]))
             # (delta = 0 is a point of every box: the nominal configuration itself)
-        elif code == CK.NOT_CERTIFIED:
+        elif code == NOT_CERTIFIED:
             if witness and np.any(self.weights > 0):
                 wit_delta, lam_w = self.witness(q, lamprime)
                 if lam_w < self.lambda_0:
@@ -415,7 +426,7 @@ class CertifiedModel:
             lamprime = self.evaluate(q, exact=False, witness=False).dlambda * self._length
         (twists, frames0, tip0, prismatic, real), col_of, joint_col = self._augmented()
         delta = np.empty(self.size)
-        lam = CK.witness_kernel(q, col_of, joint_col, twists, frames0, tip0, prismatic, real,
+        lam = witness_kernel(q, col_of, joint_col, twists, frames0, tip0, prismatic, real,
                                 self._rows, self._reference, self.lambda_0, self._w,
                                 np.ascontiguousarray(lamprime, dtype=np.float64),
                                 int(self.witness_steps), delta)
@@ -445,7 +456,7 @@ class CertifiedModel:
         dl, fo = np.empty((N, E)), np.empty((N, E))
         radius, box = np.empty((N, E)), np.empty((N, 4))
         mult = np.empty(N, dtype=np.int64)
-        CK.tick_batch_kernel(qs, *self._tick, eig, dl[:, :m], fo[:, :m],
+        tick_batch_kernel(qs, *self._tick, eig, dl[:, :m], fo[:, :m],
                              dl[:, m:].reshape(N, nl, 6), fo[:, m:].reshape(N, nl, 6), radius,
                              np.empty((N, 0)), box, mult)
         lamprime = dl.copy() if witness else dl  # the kernels' units: the corners' signs
@@ -456,20 +467,20 @@ class CertifiedModel:
         lam = eig[:, 0].copy()
         scale = box[:, 0].copy()
         outcome = box_outcome(lam, self.lambda_0, scale).astype(np.int8)
-        wl = np.where(outcome == CK.UNSAFE, lam, np.nan)
+        wl = np.where(outcome == UNSAFE, lam, np.nan)
         wd = np.zeros((N, E)) if keep_witness else None
-        todo = np.flatnonzero(outcome == CK.NOT_CERTIFIED)
+        todo = np.flatnonzero(outcome == NOT_CERTIFIED)
         if witness and todo.size and np.any(self.weights > 0):
             (twists, frames0, tip0, prismatic, real), col_of, joint_col = self._augmented()
             deltas = np.zeros((todo.size, E))
             vals = np.empty(todo.size)
             # corner signs from the first-order right derivatives (lambda'_e if simple)
-            CK.witness_batch_kernel(qs[todo], col_of, joint_col, twists, frames0, tip0,
+            witness_batch_kernel(qs[todo], col_of, joint_col, twists, frames0, tip0,
                                     prismatic, real, self._rows, self._reference,
                                     self.lambda_0, self._w, lamprime[todo],
                                     int(self.witness_steps), deltas, vals)
             wl[todo] = vals
-            outcome[todo[vals < self.lambda_0]] = CK.UNSAFE
+            outcome[todo[vals < self.lambda_0]] = UNSAFE
             if wd is not None:
                 wd[todo] = deltas * self._length
         return BatchCertified(
@@ -492,7 +503,7 @@ class CertifiedModel:
         dl, fro, nn = np.empty(E), np.empty(E), np.empty(E)
         bk, tw = np.empty((E, nr)), np.empty((E, 6))
         twists, frames0, tip0, prismatic, real = self._arrays
-        CK.element_kernel(q, twists, frames0, tip0, prismatic, real, self._rows,
+        element_kernel(q, twists, frames0, tip0, prismatic, real, self._rows,
                           self._reference, self._locs, lam, xe, dl, fro, nn, bk, tw)
         return {"eigenvalues": lam, "eigenvectors": xe, "dlambda": dl, "frobenius": fro,
                 "n_path": nn, "b": bk, "twist": tw}

@@ -8,7 +8,7 @@ default pi) for revolute joints and r* axes and R = ``range_trans`` (m, default 
 joints and t* axes; no crossing within R is ``inf`` (never a large number), 0 when already inside
 the singular region D.
 
-Method (:func:`singularity_monitor.core.certified_kernels.exact_element`): moving one element,
+Method (:func:`singularity_monitor.core.kernels.exact_stepping.exact_element`): moving one element,
 det(J J^T - lambda_0 I) is an exact trigonometric (rotation) or algebraic (translation)
 polynomial of degree <= 2 rows; its first root is the first crossing, found by steps that are
 certified to contain no root (Taylor bound with a rigorous remainder), so no dip is missed
@@ -23,11 +23,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from singularity_monitor.core import certified_kernels as CK
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core.certified import EXACT_MAXIT as MAXIT
 from singularity_monitor.core.certified import EXACT_TOL as TOL
 from singularity_monitor.core.elements import VIRTUAL_AXES
+from singularity_monitor.core.kernels.common import EXACT_UNRESOLVED
+from singularity_monitor.core.kernels.exact_stepping import exact_columns_kernel, exact_kernel
 from singularity_monitor.core.margins import MarginModel
 from singularity_monitor.errors import ModelError
 
@@ -48,7 +49,7 @@ class ExactMargins:
     joint_minus: np.ndarray    # (n,) smallest |delta| along -e_j
     virtual_plus: np.ndarray   # (6 L,) in MarginModel.virtual_names order
     virtual_minus: np.ndarray
-    joint_status: np.ndarray | None = None    # (n, 2) certified_kernels.EXACT_* codes
+    joint_status: np.ndarray | None = None    # (n, 2) kernels.common.EXACT_* codes
     virtual_status: np.ndarray | None = None  # (6 L, 2)
 
     @property
@@ -99,7 +100,7 @@ class ExactSolver:
         q = self._plain._check(np.asarray(q, dtype=np.float64).reshape(-1))
         E = len(which)
         plus, minus = np.full(E, np.nan), np.full(E, np.nan)
-        status = np.full((E, 2), CK.EXACT_UNRESOLVED, dtype=np.int64)
+        status = np.full((E, 2), EXACT_UNRESOLVED, dtype=np.int64)
         steps = np.zeros((E, 2), dtype=np.int64)
         twists, frames0, tip0, prismatic, real = self._arrays
         which = np.ascontiguousarray(which, dtype=np.bool_)
@@ -111,7 +112,7 @@ class ExactSolver:
         for k, mask in enumerate(parts):
             rng = self.range_trans if k == 0 else self.range_trans / self._scale
             if mask.any():
-                CK.exact_kernel(q, twists, frames0, tip0, prismatic, real, self._rows,
+                exact_kernel(q, twists, frames0, tip0, prismatic, real, self._rows,
                                 self._reference, self.lambda_0, locs, mask, self.range_rot,
                                 rng, self.tol, self.maxit, plus, minus, status, steps)
         length = self._element_length(locs, E)
@@ -182,7 +183,7 @@ class ExactSolver:
         plus, minus = np.full(k, np.nan), np.full(k, np.nan)
         status = np.zeros((k, 2), dtype=np.int64)
         steps = np.zeros((k, 2), dtype=np.int64)
-        CK.exact_columns_kernel(x, twists, frames0, tip0, prismatic, real, self._rows,
+        exact_columns_kernel(x, twists, frames0, tip0, prismatic, real, self._rows,
                                 self._reference, self.lambda_0, cols, ranges, self.tol,
                                 self.maxit, plus, minus, status, steps)
         length = unit[axes]

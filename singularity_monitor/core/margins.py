@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from singularity_monitor.core import certified_kernels as CK
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core import schema as S
 from singularity_monitor.core.certified import CertifiedModel, Uncertainty
@@ -34,6 +33,7 @@ from singularity_monitor.core.chain import Chain
 from singularity_monitor.core.defaults import DEFAULT_LAMBDA_0
 from singularity_monitor.core.elements import BASE, VIRTUAL_AXES, Element
 from singularity_monitor.core.extremes import Bottleneck, bottleneck
+from singularity_monitor.core.kernels.tick import tick_batch_kernel, tick_kernel
 from singularity_monitor.errors import KinematicsError, ModelError
 
 __all__ = ["BASE", "BatchMargins", "DEFAULT_LAMBDA_0", "MarginModel", "MarginSettings", "Margins",
@@ -400,7 +400,7 @@ class MarginModel:
                                         self._reference, float(self.settings.lambda_0),
                                         self._locs, eig, dcol, mcol, dloc, mloc)
             else:  # margins, certified radii and box scale in one compiled call
-                mult = CK.tick_kernel(q, *self._tick_args, eig, dcol, mcol, dloc, mloc, radius,
+                mult = tick_kernel(q, *self._tick_args, eig, dcol, mcol, dloc, mloc, radius,
                                       _NO_LAMPRIME, box)
         except Exception as exc:  # noqa: BLE001 - LinAlgError, numba SystemError, ...
             raise _kernel_error(exc) from None
@@ -445,7 +445,7 @@ class MarginModel:
                                        self._locs, eig, dcol, mcol, dloc, mloc, mult)
             else:
                 radius, box = np.empty((n_cfg, E)), np.empty((n_cfg, 4))
-                CK.tick_batch_kernel(qs, *self._tick_args, eig, dcol, mcol, dloc, mloc, radius,
+                tick_batch_kernel(qs, *self._tick_args, eig, dcol, mcol, dloc, mloc, radius,
                                      np.empty((n_cfg, 0)), box, mult)
         except Exception as exc:  # noqa: BLE001
             raise _kernel_error(exc) from None

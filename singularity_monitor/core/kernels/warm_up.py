@@ -1,0 +1,43 @@
+"""Compile (or load from numba's cache) every kernel a tick and the monitor's slow thread use."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from singularity_monitor.core.kernels.common import BOX_OK
+from singularity_monitor.core.kernels.exact_stepping import exact_kernel
+from singularity_monitor.core.kernels.radii import pack_certified
+from singularity_monitor.core.kernels.tick import tick_batch_kernel, tick_kernel
+from singularity_monitor.core.kernels.witness import witness_kernel
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's on-disk cache) the certified kernels now, as
+    kinematics.warm_up does for the margins kernel: a node calls it before rclpy.init."""
+    twists = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0], [0.0, -0.5, 0.0, 0.0, 0.0, 1.0]])
+    frames0 = np.repeat(np.eye(4)[None], 2, axis=0)
+    frames0[1, 0, 3] = 0.5
+    tip0 = np.eye(4)
+    tip0[0, 3] = 1.0
+    prismatic = np.zeros(2, dtype=np.bool_)
+    real = np.ones(2, dtype=np.bool_)
+    rows = np.array([0, 1, 5], dtype=np.int64)
+    locs = np.array([1], dtype=np.int64)
+    E = 8
+    q = np.array([0.1, 0.7])
+    args = (twists, frames0, tip0, prismatic, real, rows, 0, 0.01, locs,
+            pack_certified(np.full(E, 0.01), np.zeros(E, dtype=np.bool_), 0.1, 0.0, BOX_OK,
+                           np.full(2, np.inf)))
+    tick_kernel(q, *args, np.empty(3), np.empty(2), np.empty(2), np.empty((1, 6)),
+                np.empty((1, 6)), np.empty(E), np.empty(E), np.empty(4))
+    tick_batch_kernel(q[None], *args, np.empty((1, 3)), np.empty((1, 2)), np.empty((1, 2)),
+                      np.empty((1, 1, 6)), np.empty((1, 1, 6)), np.empty((1, E)),
+                      np.empty((1, 0)), np.empty((1, 4)), np.empty(1, dtype=np.int64))
+    exact_kernel(q, twists, frames0, tip0, prismatic, real, rows, 0, 0.01, locs,
+                 np.ones(E, dtype=np.bool_), math.pi, 1.0, 1e-10, 100, np.empty(E),
+                 np.empty(E), np.empty((E, 2), dtype=np.int64), np.empty((E, 2), dtype=np.int64))
+    # the monitor's slow thread: the witness search on the chain itself taken as augmented
+    cols = np.arange(2, dtype=np.int64)
+    witness_kernel(q, cols, cols, twists, frames0, tip0, prismatic, real, rows, 0, 0.01,
+                   np.full(2, 0.1), np.ones(2), 2, np.empty(2))
