@@ -259,15 +259,6 @@ class IkQp:
         return QpSolution(qdot=qdot, slack=x[n:].copy(), status=status, solved=solved,
                           iterations=int(res.info.iter))
 
-    def matrices(self, theta: np.ndarray, jac: np.ndarray, rhs: np.ndarray, rest: np.ndarray):
-        """(P, q, A, l, u) of the step as dense arrays, for independent checks."""
-        lo, hi = self.bounds(theta)
-        A = np.zeros((3 + self.n, self.n + 3))
-        A[:3, :self.n] = jac
-        A[:3, self.n:] = np.eye(3)
-        A[3:, :self.n] = np.eye(self.n)
-        return (self.P.toarray(), self.gradient(theta, rest), A, np.r_[rhs, lo], np.r_[rhs, hi])
-
 
 @dataclass(frozen=True)
 class StepResult:

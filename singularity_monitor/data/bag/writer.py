@@ -75,7 +75,7 @@ class _OSFile:
         self.pos += n
         return n
 
-    def tell(self) -> int:
+    def tell(self) -> int:  # mcap.Writer asks where each chunk and the summary start
         return self.pos
 
     def flush(self) -> None:
