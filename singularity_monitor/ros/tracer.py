@@ -23,12 +23,14 @@ parameter, and later changes are refused with a reason. In-process use (the demo
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -41,6 +43,9 @@ from singularity_monitor.errors import SingularityMonitorError
 from singularity_monitor.ros import params as P
 from singularity_monitor.ros.fast_io import CdrJointStateOut
 from singularity_monitor.ros.qos import ROBOT_DESCRIPTION_QOS
+
+if TYPE_CHECKING:  # imported when recording starts: a tracer that does not record skips it
+    from singularity_monitor.ros.recorder import Recorder
 
 DEFAULT_NODE_NAME = "tracer"
 JOINT_STATES_TOPIC = "joint_states"
@@ -63,7 +68,7 @@ class TracerNode(Node):
                  start_timer: bool = True, **node_kwargs):
         super().__init__(node_name, context=context, namespace=namespace,
                          parameter_overrides=parameter_overrides, **node_kwargs)
-        self.recorder = None
+        self.recorder: Recorder | None = None
         try:
             self._configure()
         except SingularityMonitorError:
@@ -88,7 +93,7 @@ class TracerNode(Node):
         self._pub_urdf.publish(String(data=self.urdf_text))
         self.published["robot_description"] += 1
         self._diag_timer = None
-        self._pub_diag = None
+        self._pub_diag: Publisher | None = None
         if self.record:
             self._start_recorder()
             self._diag_timer = self.create_timer(1.0, self._check_recorder)
