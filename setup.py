@@ -136,6 +136,7 @@ setup(
     entry_points={
         "console_scripts": [
             f"analyze = {PACKAGE}.commands.main:analyze_main",
+            f"describe = {PACKAGE}.commands.main:describe_main",
             f"monitor = {PACKAGE}.commands.main:monitor_main",
             f"tracer = {PACKAGE}.commands.main:tracer_main",
             f"replay = {PACKAGE}.commands.main:replay_main",

@@ -41,14 +41,14 @@ def run(args: argparse.Namespace) -> int:
     if args.urdf is not None:
         if not (args.base and args.tip):
             raise UsageError("--urdf needs --base and --tip (the chain to trace)")
-        from singularity_monitor.core.files import FileRefused, read_regular_file
-        from singularity_monitor.core.urdf import MAX_URDF_BYTES, load_urdf
+        from singularity_monitor.core.urdf import UrdfError, load_urdf, read_urdf_file
 
-        # a regular file of bounded size only: a FIFO would block, /dev/zero never end
+        # a regular file of bounded size only (a FIFO would block, /dev/zero never end); a
+        # xacro file expanded
         try:
-            data = read_regular_file(args.urdf, MAX_URDF_BYTES, "URDF")
+            data = read_urdf_file(str(args.urdf))
             arm["robot_description"] = data.decode("utf-8")
-        except FileRefused as exc:
+        except UrdfError as exc:
             raise UsageError(f"--urdf: {exc}") from None
         except UnicodeDecodeError as exc:
             raise UsageError(f"--urdf {args.urdf}: not UTF-8 text ({exc.reason} at byte "

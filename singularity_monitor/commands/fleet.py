@@ -75,17 +75,16 @@ def fleet_options(args: argparse.Namespace):
     """FleetOptions from the parsed arguments: the model factory (the replay command's, with
     --chain) and the options that decide each bag's output."""
     from singularity_monitor.commands.replay import model_factory
-    from singularity_monitor.core.files import FileRefused, read_regular_file
-    from singularity_monitor.core.urdf import MAX_URDF_BYTES
+    from singularity_monitor.core.urdf import UrdfError, read_urdf_file
     from singularity_monitor.offline.fleet import FleetOptions
 
     urdf_text = None
     if args.urdf is not None:
-        # a regular file of bounded size only, as load_urdf reads one: a FIFO would block,
-        # /dev/zero never end
+        # a regular file of bounded size only, as load_urdf reads one (a FIFO would block,
+        # /dev/zero never end); a xacro file expanded
         try:
-            urdf_text = read_regular_file(args.urdf, MAX_URDF_BYTES, "URDF").decode("utf-8")
-        except FileRefused as exc:
+            urdf_text = read_urdf_file(str(args.urdf)).decode("utf-8")
+        except UrdfError as exc:
             raise UsageError(str(exc)) from None
         except UnicodeDecodeError as exc:
             raise UsageError(f"cannot read URDF {args.urdf}: not UTF-8 text ({exc.reason} at "

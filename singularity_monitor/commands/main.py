@@ -21,6 +21,7 @@ from singularity_monitor.errors import SingularityMonitorError, one_line
 #: command -> one-line help. The module is singularity_monitor.commands.<command>.
 COMMANDS = {
     "analyze": "margins of one configuration of a URDF arm (table or JSON)",
+    "describe": "a URDF's links, joints and chains, and a params file to monitor it",
     "monitor": "run the live monitor node (joint_states -> /diagnostics)",
     "tracer": "run the QP IK Lissajous tracer node (PR2 left arm by default)",
     "replay": "recompute margins from a recorded bag: CSV, summary and plots",

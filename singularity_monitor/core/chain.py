@@ -1,13 +1,29 @@
 """The serial chain the margins are computed on: joint metadata and twists at theta = 0."""
 from __future__ import annotations
 
+import difflib
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
 from singularity_monitor.core.elements import BASE, VIRTUAL_AXES, virtual_key
 from singularity_monitor.errors import ModelError
+
+
+def closest_names(name: str, known: Iterable[str], count: int = 3) -> str:
+    """``"; closest: 'a', 'b'"`` (difflib's closest of ``known``), or ``"; it has: ..."`` with
+    the first few names when none is close: the one rule of every "is not in the URDF" message,
+    so a typo shows its fix."""
+    names = sorted(set(known))
+    close = difflib.get_close_matches(name, names, n=count, cutoff=0.6)
+    if close:
+        return "; closest: " + ", ".join(repr(c) for c in close)
+    if not names:
+        return ""
+    more = f" ... ({len(names)} in all)" if len(names) > 8 else ""
+    return "; it has: " + ", ".join(repr(c) for c in names[:8]) + more
 
 
 @dataclass(frozen=True)
@@ -128,5 +144,6 @@ class Chain:
             return 0
         if location not in self.real_names:
             raise ModelError(f"unknown location {location!r}: use 'base' or one of the chain's "
-                             f"joints {', '.join(self.real_names)}")
+                             f"joints {', '.join(self.real_names)}"
+                             f"{closest_names(location, self.locations, 1)}")
         return self.names.index(location) + 1

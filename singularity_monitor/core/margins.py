@@ -337,7 +337,10 @@ class MarginModel:
             notes.append(ModelNote(
                 NoteCode.RANK_DEFICIENT, f"the chain has {self.n_joints} moving joints but the "
                 f"task has {len(self._rows)} rows ({st.rows}): J J^T is rank-deficient, "
-                "lambda_min = 0 everywhere, always singular; choose rows=translation or rotation",
+                "lambda_min = 0 everywhere, always singular; "
+                + ("choose rows=translation with reference=end_effector, or rows=rotation "
+                   "(python -m singularity_monitor describe suggests settings)"
+                   if self.n_joints >= 3 else "monitor a chain of 3 or more joints"),
                 severity="warning"))
         self.notes: tuple[ModelNote, ...] = tuple(notes)
 

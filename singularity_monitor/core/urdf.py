@@ -31,7 +31,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from singularity_monitor.core.chain import Chain, JointInfo
+from singularity_monitor.core.chain import Chain, JointInfo, closest_names
 from singularity_monitor.core.files import FileRefused, read_regular_file
 from singularity_monitor.core.lie import rpy_matrix, transform
 from singularity_monitor.errors import UrdfError
@@ -228,20 +228,70 @@ def load_urdf(source: str | os.PathLike[str]) -> Robot:
             raise UrdfError(f"the URDF text {source[:40]!r}... does not start with '<' (not XML) "
                             "and is not a file name")
     path = os.fspath(source)
-    try:
-        data = read_regular_file(path, MAX_URDF_BYTES, "URDF")
-    except FileRefused as exc:
-        raise UrdfError(str(exc)) from None
+    data = read_urdf_file(path)
     try:
         return parse_urdf(data)
     except UrdfError as exc:
         raise UrdfError(f"{path}: {exc}") from None
 
 
+def is_xacro(path: str, data: bytes) -> bool:
+    """A ``.xacro`` file, or a document with xacro elements or ``${...}`` / ``$(...)``
+    expressions. (Many plain URDFs keep an unused ``xmlns:xacro`` declaration: they are
+    parsed directly, without the slower xacro pass.)"""
+    return path.endswith(".xacro") or any(m in data for m in (b"<xacro:", b"${", b"$("))
+
+
+def read_urdf_file(path: str, mappings: dict[str, str] | None = None) -> bytes:
+    """The URDF in the file ``path`` (a regular file of at most MAX_URDF_BYTES), expanded by
+    xacro when it is a xacro file (:func:`is_xacro`), as ``xacro FILE`` would; UrdfError with
+    one line naming the file when xacro cannot expand it (an undefined name, a ``$(find pkg)``
+    the ament index does not know)."""
+    try:
+        data = read_regular_file(path, MAX_URDF_BYTES, "URDF")
+    except FileRefused as exc:
+        raise UrdfError(str(exc)) from None
+    if not is_xacro(path, data):
+        return data
+    try:
+        return _expand_xacro(path, mappings or {}).encode("utf-8")
+    except UrdfError as exc:
+        raise UrdfError(f"{path}: {exc}") from None
+
+
+def _flat(exc: BaseException) -> str:
+    """An exception's message on one line (xacro's span several: the error, then where)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _expand_xacro(path: str, mappings: dict[str, str]) -> str:
+    try:
+        import xacro  # ROS-free (pip: xacro); imported here, only for a xacro file
+    except ImportError:
+        raise UrdfError("is a xacro file, and the xacro package is not installed "
+                        "(pip install xacro, or apt install ros-jazzy-xacro)") from None
+    try:
+        return xacro.process_file(path, mappings=mappings).toxml()
+    except xacro.XacroException as exc:
+        cause = getattr(exc, "exc", None)
+        if isinstance(cause, BaseException) and (
+                type(cause).__name__ == "PackageNotFoundError"
+                or (isinstance(cause, OSError) and "AMENT_PREFIX_PATH" in str(cause))):
+            raise UrdfError(f"xacro cannot resolve a $(find ...): {_flat(cause)}; "
+                            "$(find pkg) needs pkg in the ament index (source the workspace "
+                            "that builds it, or extend AMENT_PREFIX_PATH)") from None
+        raise UrdfError(f"xacro cannot expand it: {_flat(exc)}") from None
+    except Exception as exc:  # noqa: BLE001 - xacro lets XML and OS errors through
+        raise UrdfError(f"xacro cannot expand it: {type(exc).__name__}: {_flat(exc)}") \
+            from None
+
+
 def _extract_chain(robot: Robot, base_link: str, tip_link: str) -> Chain:
     for link in (base_link, tip_link):
         if link not in robot.links:
-            raise UrdfError(f"link {link!r} is not in the URDF (robot {robot.name!r})")
+            raise UrdfError(f"link {link!r} is not in the URDF (robot {robot.name!r})"
+                            f"{closest_names(link, robot.links)} (python -m singularity_monitor "
+                            "describe lists its chains)")
     # Walk from the tip up to the base through the child -> joint map.
     path: list[_Joint] = []
     link = tip_link
@@ -294,4 +344,4 @@ def _extract_chain(robot: Robot, base_link: str, tip_link: str) -> Chain:
 
 
 __all__ = ["MAX_ANGLE_RAD", "MAX_LENGTH_M", "MAX_LIMIT", "MAX_URDF_BYTES", "MAX_VELOCITY", "Robot",
-           "UrdfError", "load_urdf", "parse_urdf", "unit_axis"]
+           "UrdfError", "is_xacro", "load_urdf", "parse_urdf", "read_urdf_file", "unit_axis"]

@@ -190,6 +190,24 @@ class _CapturedStderr:
         self._tmp.close()
 
 
+def _hint(ros_args: Sequence[str]) -> str | None:
+    """What to do instead, when rcl refused a ``-p NAME:=VALUE`` whose value is a URDF or spans
+    lines (rcl reads the value as one line of YAML: a real URDF is not one; TIAGo's fails with
+    "Couldn't parse parameter override rule" and no hint)."""
+    args = list(ros_args)
+    for flag, rule in zip(args, args[1:]):
+        if flag not in ("-p", "--param") or ":=" not in rule:
+            continue
+        name, value = rule.split(":=", 1)
+        if name == "robot_description" or "\n" in value or value.lstrip().startswith("<"):
+            return (f"bad --ros-args: -p {name}:=... holds a multi-line or XML value, which rcl "
+                    "cannot read as a parameter override; put the URDF in a params file "
+                    "(python -m singularity_monitor describe --urdf FILE --params-out arm.yaml, "
+                    "then --params-file arm.yaml) or publish it on the robot_description topic "
+                    "(robot_state_publisher)")
+    return None
+
+
 def init_context(argv_name: str, ros_args: Sequence[str]):
     """A private rclpy Context initialised with ``ros_args``. A ``--params-file`` is checked
     first (regular file, size, YAML) and rcl's own log line on a refusal is held back, so a
@@ -205,8 +223,8 @@ def init_context(argv_name: str, ros_args: Sequence[str]):
         with captured:
             rclpy.init(args=[argv_name] + list(ros_args), context=context)
     except Exception as exc:  # noqa: BLE001 - rcl argument errors
-        raise ValueError(f"bad --ros-args: {str(exc).splitlines()[0] if str(exc) else exc!r}") \
-            from None
+        raise ValueError(_hint(ros_args) or f"bad --ros-args: "
+                         f"{str(exc).splitlines()[0] if str(exc) else exc!r}") from None
     if captured.text:  # what rcl said while accepting the arguments (warnings) still shows
         sys.stderr.write(captured.text)
         sys.stderr.flush()
