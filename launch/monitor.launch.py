@@ -1,8 +1,10 @@
 """Run the singularity monitor beside a robot, robot_state_publisher style.
 
+    python -m singularity_monitor describe --urdf arm.urdf.xacro --params-out my_arm.yaml
+    ros2 launch singularity_monitor monitor.launch.py params_file:=my_arm.yaml \
+        joint_states:=/my_robot/joint_states
     ros2 launch singularity_monitor monitor.launch.py urdf:=/path/to/arm.urdf.xacro \
-        params_file:=/path/to/my_arm.yaml joint_states:=/my_robot/joint_states
-    ros2 launch singularity_monitor monitor.launch.py base_link:=base_link tip_link:=tool0
+        base_link:=base_link tip_link:=tool0
 
 Arguments (`ros2 launch singularity_monitor monitor.launch.py --show-args`):
 
@@ -11,8 +13,10 @@ Arguments (`ros2 launch singularity_monitor monitor.launch.py --show-args`):
                            unchanged). Empty (default): the node takes the URDF from the
                            robot_description topic, as robot_state_publisher publishes it.
   xacro_args               xacro mappings for that file, e.g. "prefix:=left_ hand:=true"
-  params_file              the node's parameters (default: the package's config/monitor.yaml,
-                           the PR2 left arm); set base_link and tip_link for your arm there
+  params_file              the node's parameters (default: the package's
+                           config/monitor_template.yaml, for any arm: no chain, no stated
+                           uncertainties); `describe --params-out` writes one for your arm.
+                           config/monitor.yaml is the PR2 left arm of the paper's Sec. VI
   base_link, tip_link      the monitored chain, over the params file's (empty, the default:
                            the params file's)
   joint_states             topic the node's joint_states input is remapped to
@@ -71,8 +75,9 @@ def generate_launch_description():
         DeclareLaunchArgument(
             "params_file",
             default_value=PathJoinSubstitution([FindPackageShare(PACKAGE), "config",
-                                                "monitor.yaml"]),
-            description="ROS 2 params file of the monitor node"),
+                                                "monitor_template.yaml"]),
+            description="ROS 2 params file of the monitor node (default: the generic template; "
+                        "describe --params-out writes one for your arm)"),
         DeclareLaunchArgument(
             "base_link", default_value="",
             description="first link of the monitored chain (empty: the params file's)"),

@@ -92,13 +92,15 @@ def test_defaults_name_existing_installed_files():
     args = _arguments(tree)
     assert _value(args["node_name"], {}) == DEFAULT_NODE_NAME
     assert _value(args["urdf"], {}) == ""  # the robot_description topic by default
-    # params_file: PathJoinSubstitution([FindPackageShare(PACKAGE), "config", "monitor.yaml"])
+    # params_file: PathJoinSubstitution([FindPackageShare(PACKAGE), "config",
+    # "monitor_template.yaml"]): the generic template, not the PR2's monitor.yaml
     join = args["params_file"]
     assert join.func.id == "PathJoinSubstitution"
     first, *parts = join.args[0].elts
     assert first.func.id == "FindPackageShare"
     rel = "/".join(p.value for p in parts)
     assert (REPO / rel).is_file(), rel
+    assert rel == "config/monitor_template.yaml"
     setup = (REPO / "setup.py").read_text()
     assert 'glob("config/*.yaml")' in setup  # installed into share/<package>/config
     # every LaunchConfiguration used is declared
@@ -124,3 +126,25 @@ def test_base_and_tip_link_arguments_override_the_params_file():
     assert 'LaunchConfiguration("base_link")' in body and 'LaunchConfiguration("tip_link")' in body
     assert "parameters.append({link: ParameterValue(value" in body
     assert body.index("params_file") < body.index("base_link")
+
+
+def test_default_params_file_is_generic():
+    """Before: the default was the PR2's monitor.yaml, whose base/tip and the paper's 0.1 rad /
+    10 cm stated uncertainties leaked into every other arm. The template names no link and
+    states no uncertainty, every declared parameter is in it, and it is what describe's
+    renderer writes (one source of its comments)."""
+    import yaml
+
+    from singularity_monitor.commands.describe import template_text
+    from singularity_monitor.live.monitor_config import MonitorConfig
+
+    text = (REPO / "config" / "monitor_template.yaml").read_text(encoding="utf-8")
+    assert text == template_text(), "stale: regenerate config/monitor_template.yaml from " \
+        "singularity_monitor.commands.describe.template_text()"
+    values = yaml.safe_load(text)["/**"]["ros__parameters"]
+    assert set(values) == {s.name for s in MonitorConfig.specs()}
+    config = MonitorConfig.from_values(values)
+    assert config.values() == MonitorConfig().values()  # the declaration's defaults, all
+    assert config.base_link == config.tip_link == ""
+    assert config.joint_uncertainty == config.translation_uncertainty == 0.0
+    assert "length_scale" in text and "reach" in text  # explained where a user reads it

@@ -24,22 +24,37 @@ from pathlib import Path
 
 from singularity_monitor.errors import UsageError, one_line
 
-#: the params file's lines after ``ros__parameters:``, one per parameter with why it is set so;
-#: config/monitor_template.yaml holds the same lines (a test checks)
+#: why a parameter is set so, where a user reads it (the params file describe writes and
+#: config/monitor_template.yaml); every other parameter's comment is its declaration's
+#: description (live/monitor_config.py)
 PARAM_COMMENTS = {
     "robot_description": "URDF XML; empty: the robot_description topic (robot_state_publisher)",
-    "base_link": "first link of the monitored chain (describe lists the chains)",
+    "base_link": "first link of the monitored chain: `python -m singularity_monitor describe "
+                 "--urdf FILE` lists the chains",
     "tip_link": "last link of the monitored chain (the tool frame)",
-    "lambda_0": "singular region: lambda_min(J J^T) < lambda_0 (eq. 5); the paper's 0.01",
-    "reference": "spatial (the paper's J) | end_effector (tool-point velocity in base axes)",
-    "rows": "full (6 rows: needs 6+ joints) | translation (with end_effector) | rotation",
-    "length_scale": "m, about the chain's reach: J's linear rows are divided by it, so one "
-                    "lambda_0 means the same on a small and a large arm (docs/core.md)",
-    "locations": "[all] | [none] | [base, JOINT, ...]: where geometry errors are considered",
-    "joint_uncertainty": "rad (m for a prismatic joint): your joints' stated error; 0 = none",
-    "translation_uncertainty": "m: your geometry's stated translation error; 0 = none",
-    "rotation_uncertainty": "rad: your geometry's stated rotation error; 0 = none",
+    "lambda_0": "singular region D: lambda_min(J J^T) < lambda_0 (eq. 5); the paper's 0.01",
+    "reference": "spatial (the paper's J) | end_effector (the tool point's velocity in base axes)",
+    "rows": "full (6 rows: needs 6 or more joints) | translation (with reference end_effector: "
+            "for a 3- to 5-joint chain) | rotation",
+    "length_scale": "m, about the chain's reach (describe prints it): J's linear rows are "
+                    "divided by it, so lambda_0 is in units of the arm and means the same on a "
+                    "small and a large arm; 1.0 = the paper's metres (docs/core.md, 'Choosing "
+                    "lambda_0 and the scale')",
+    "locations": "[all] | [none] | [base, JOINT, ...]: where geometry errors are considered "
+                 "(after JOINT; Theorem 2)",
+    "joint_uncertainty": "rad (m for a prismatic joint): your joints' stated error (encoder "
+                         "offset, calibration); 0 = none stated. The joint margins status "
+                         "WARNs where it is not certified; the uncertainty box holds it",
+    "translation_uncertainty": "m: your geometry's stated translation error (link lengths, "
+                               "mounting); 0 = none stated",
+    "rotation_uncertainty": "rad: your geometry's stated rotation error; 0 = none stated",
 }
+
+
+def _comment(spec) -> str:
+    if spec.name in PARAM_COMMENTS:
+        return PARAM_COMMENTS[spec.name]
+    return (f"{spec.unit}: " if spec.unit else "") + spec.description
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -91,18 +106,35 @@ def _block(text: str, indent: str) -> str:
 
 
 def params_yaml(values: dict[str, object], header: str) -> str:
-    """The monitor's params file: ``values`` (PARAM_COMMENTS' keys, in that order) with one
-    comment each, under ``/**: ros__parameters:`` (any node name)."""
+    """The monitor's params file: every declared parameter (``values`` over the declaration's
+    defaults) with its comment, under ``/**: ros__parameters:`` (any node name)."""
+    from singularity_monitor.live.monitor_config import MonitorConfig
+
     lines = [f"# {line}".rstrip() for line in header.splitlines()]
     lines += ["/**:", "  ros__parameters:"]
-    for key, why in PARAM_COMMENTS.items():
-        value = values[key]
-        lines += [f"    # {line}" for line in textwrap.wrap(why, 92)]
-        if key == "robot_description" and value:
-            lines.append(f"    {key}: {_block(str(value), '      ')}")
+    for spec in MonitorConfig.specs():
+        value = values.get(spec.name, spec.default)
+        value = list(value) if isinstance(value, tuple) else value
+        lines += [f"    # {line}" for line in textwrap.wrap(_comment(spec), 92)]
+        if spec.name == "robot_description" and value:
+            lines.append(f"    {spec.name}: {_block(str(value), '      ')}")
         else:
-            lines.append(f"    {key}: {_scalar(value)}")
+            lines.append(f"    {spec.name}: {_scalar(value)}")
     return "\n".join(lines) + "\n"
+
+
+TEMPLATE_HEADER = """singularity_monitor node parameters for any arm (the launch file's default).
+Set base_link and tip_link (or launch with base_link:=... tip_link:=...); for a chain of 3 to 5
+joints also rows: translation, reference: end_effector; and length_scale to about the arm's
+reach. `python -m singularity_monitor describe --urdf FILE --params-out my_arm.yaml` writes all
+of these for your URDF. The stated uncertainties are 0 (none): state your arm's own.
+ros2 launch singularity_monitor monitor.launch.py params_file:=my_arm.yaml
+Generated by singularity_monitor/commands/describe.py (template_text): a test checks it."""
+
+
+def template_text() -> str:
+    """config/monitor_template.yaml: every parameter at its declared default, chain unset."""
+    return params_yaml({}, TEMPLATE_HEADER)
 
 
 def _chain_values(suggestion, urdf_text: str) -> dict[str, object]:
@@ -110,9 +142,7 @@ def _chain_values(suggestion, urdf_text: str) -> dict[str, object]:
     return {"robot_description": urdf_text, "base_link": suggestion.base_link,
             "tip_link": suggestion.tip_link, "lambda_0": settings.lambda_0,
             "reference": settings.reference, "rows": settings.rows,
-            "length_scale": settings.length_scale, "locations": ["all"],
-            "joint_uncertainty": 0.0, "translation_uncertainty": 0.0,
-            "rotation_uncertainty": 0.0}
+            "length_scale": settings.length_scale}
 
 
 def _pick(description, robot, base: str | None, tip: str | None):
