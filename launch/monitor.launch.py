@@ -27,7 +27,9 @@ Arguments (`ros2 launch singularity_monitor monitor.launch.py --show-args`):
 The node publishes /diagnostics, per tick ~/lambda_min, ~/joint_margins, ~/geometry_margins
 and ~/scalars, and the latched ~/config (docs/monitor.md); config/plotjuggler_monitor.xml,
 config/foxglove_monitor.json and config/diagnostic_aggregator.yaml in the package's share
-directory display them.
+directory display them (the certified radius beside the first-order estimate, and the
+uncertainty box) for the default node name and the PR2 arm; `tools/make_layouts.py --params
+my_arm.yaml --node-name NAME --namespace NS --out DIR` writes them for yours.
 """
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import Command, LaunchConfiguration, PathJoinSubstitution

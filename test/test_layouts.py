@@ -2,11 +2,14 @@
 config/diagnostic_aggregator.yaml) are what tools/make_layouts.py writes today, and they name
 what the real monitor node publishes: the node runs in-process (default node name, the
 package's params file, the PR2 URDF), the test subscribes to the topics *as the files name
-them*, and the element names / indices and the status names must be those in its messages."""
+them*, and the element names / indices and the status names must be those in its messages.
+The layouts show the guarantee: every margin element's certified radius (effort) beside its
+first-order estimate (position), and the uncertainty box's scale and outcome (~/scalars)."""
 from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 import time
 import xml.etree.ElementTree as ET
 
@@ -23,6 +26,7 @@ from std_msgs.msg import Float64
 from singularity_monitor import resources
 from singularity_monitor.live.monitor_state import DEFAULT_NODE_NAME
 from singularity_monitor.ros import monitor as M
+from singularity_monitor.ros.topics import TICK_TOPICS
 
 pytestmark = pytest.mark.ros
 
@@ -34,6 +38,7 @@ def _generator():
     path = REPO / "tools" / "make_layouts.py"
     spec = importlib.util.spec_from_file_location("make_layouts", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # a dataclass looks its module up there
     spec.loader.exec_module(module)
     return module
 
@@ -45,9 +50,10 @@ def test_shipped_files_are_generated_from_the_list():
             f"config/{name} is stale: run `python tools/make_layouts.py`"
 
 
-def _plotjuggler() -> tuple[dict[str, list[tuple[str, str]]], set[str]]:
+def _plotjuggler(text: str | None = None) -> tuple[dict[str, list[tuple[str, str]]], set[str]]:
     """curves per topic: [(element, field)], and the subscriber's selected topics."""
-    root = ET.parse(CONFIG / "plotjuggler_monitor.xml").getroot()
+    root = ET.fromstring(text if text is not None else
+                         (CONFIG / "plotjuggler_monitor.xml").read_text(encoding="utf-8"))
     selected = {t.get("name") for t in root.iter("topic")}
     curves: dict[str, list[tuple[str, str]]] = {}
     topics = sorted(selected, key=len, reverse=True)
@@ -104,6 +110,7 @@ def published(ros_context):
     types = {mon.resolve_topic_name(M.LAMBDA_MIN_TOPIC): Float64,
              mon.resolve_topic_name(M.JOINT_MARGINS_TOPIC): JointState,
              mon.resolve_topic_name(M.GEOMETRY_MARGINS_TOPIC): JointState,
+             mon.resolve_topic_name(M.SCALARS_TOPIC): JointState,
              M.DIAGNOSTICS_TOPIC: DiagnosticArray}
     for topic in selected:  # a topic the node does not publish has no type here: KeyError
         node.create_subscription(types[topic], topic, got[topic].append, 100)
@@ -131,16 +138,33 @@ def test_layouts_name_what_the_node_publishes(published):
     curves, selected = _plotjuggler()
     fox = _foxglove()
     assert set(curves) <= selected and set(fox) <= selected | {M.DIAGNOSTICS_TOPIC}
+    scalars = f"/{DEFAULT_NODE_NAME}/scalars"
+    assert scalars in published  # the box is plotted
     for topic, messages in published.items():
         msg = messages[-1]
-        if isinstance(msg, JointState):
+        if topic == scalars:
+            # the box's scale and outcome, by name (PlotJuggler) and by index (Foxglove)
+            assert {e for e, _ in curves[topic]} == {"certified_scale", "box_outcome"}
+            assert {e for e, _ in curves[topic]} <= set(msg.name) and \
+                {f for _, f in curves[topic]} == {"position"}
+            for label, field, k in fox[topic]:
+                assert field == "position" and msg.name[k] == label, topic
+            assert {label for label, _, _ in fox[topic]} == {"certified_scale", "box_outcome"}
+        elif isinstance(msg, JointState):
             # PlotJuggler plots a JointState element by name: every name is one the node sends,
-            # and together the plots show all of them
+            # and together the plots show all of them, each with its certified radius (effort)
+            # beside its first-order estimate (position)
             assert {e for e, _ in curves[topic]} == set(msg.name), topic
-            assert {f for _, f in curves[topic]} <= {"position", "velocity"}
+            assert len(msg.effort) == len(msg.name) > 0, topic  # the node sends the radius
+            for field in ("effort", "position"):
+                assert {e for e, f in curves[topic] if f == field} == set(msg.name), (topic, field)
+            assert {f for _, f in curves[topic]} <= {"position", "velocity", "effort"}
             # Foxglove plots it by index: the label at index k is the node's name k
             for label, field, k in fox[topic]:
-                assert field in ("position", "velocity") and msg.name[k] == label, topic
+                assert field in ("position", "velocity", "effort") and msg.name[k] == label, topic
+            for field in ("effort", "position"):
+                assert {lb for lb, f, _ in fox[topic] if f == field} == set(msg.name), \
+                    (topic, field)
         elif isinstance(msg, Float64):
             assert curves[topic] == [("", "data")], topic
             assert [(f, k) for _, f, k in fox[topic]] == [("data", None)]
@@ -154,3 +178,35 @@ def test_aggregator_expects_the_node_statuses(published):
     sent = {s.name for s in published[M.DIAGNOSTICS_TOPIC][-1].status}
     assert set(analyzers[0]["expected"]) == sent
     assert all(name.startswith(p) for p in analyzers[0]["remove_prefix"] for name in sent)
+
+
+def test_node_name_and_namespace_name_the_topics_ros_resolves(ros_context):
+    """Before: make_layouts.py had no node-name or namespace option, though the launch file
+    offers both. rclpy resolves the node's own topic names for that name and namespace; the
+    files name exactly those, and the aggregator the node's statuses."""
+    gen = _generator()
+    names = gen.Names(gen.elements(), node="arm_monitor", namespace="left")
+    files = gen.render(names)
+    _, selected = _plotjuggler(files["plotjuggler_monitor.xml"])
+    mon = M.MonitorNode("arm_monitor", context=ros_context, namespace="/left")
+    try:
+        expected = {mon.resolve_topic_name(t) for t in TICK_TOPICS} | {M.DIAGNOSTICS_TOPIC}
+        assert selected == expected
+        assert all(t.startswith("/left/arm_monitor/") for t in expected - {M.DIAGNOSTICS_TOPIC})
+        fox = json.loads(files["foxglove_monitor.json"])
+        paths = {p["value"].partition(".")[0] for c in fox["configById"].values()
+                 for p in c.get("paths", [])}
+        assert paths <= expected and paths
+        agg = yaml.safe_load(files["diagnostic_aggregator.yaml"])["analyzers"]["ros__parameters"]
+        assert all(n.startswith(f"{mon.get_name()}: ") for n in agg["arm_monitor"]["expected"])
+    finally:
+        mon.destroy_node()
+
+
+def test_bad_node_name_is_one_line(capsys):
+    gen = _generator()
+    with pytest.raises(SystemExit) as info:
+        gen.main(["--node-name", "9 bad", "--out", "/nonexistent"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--node-name" in err

@@ -1,24 +1,33 @@
-"""Write the monitor's display files into config/ from one list (PLOTS below) and the node's own
+"""Write the monitor's display files into config/ from one list (ROWS below) and the node's own
 names, so a new topic or status is added here once and every file follows:
 
   config/plotjuggler_monitor.xml     PlotJuggler layout (JointState elements plotted by name)
   config/foxglove_monitor.json       Foxglove layout (JointState arrays plotted by index)
   config/diagnostic_aggregator.yaml  diagnostic_aggregator analyzers for the five statuses
 
+The layouts lead with what is guaranteed: each margin plot of the first-order estimate
+(position, eq. 9 and 14: not a guarantee) sits beside the certified radius of the same elements
+(effort, docs/certified.md), and the uncertainty box's certified scale s and outcome (~/scalars)
+sit beside lambda_min.
+
 Topic names come from singularity_monitor.ros.monitor, status names from
-singularity_monitor.live.diagnostics, the element names (joints, <after>/<axis>) from the
-monitor's own state built for the package's default arm (PR2 left arm, config/monitor.yaml).
-The layouts plot that arm's elements; for another arm, run this with --urdf, --base, --tip and
---out (the aggregator file does not depend on the arm).
+singularity_monitor.live.diagnostics, the element and scalar names (joints, <after>/<axis>,
+the tick fields) from the monitor's own state built for the package's default arm (PR2 left arm,
+config/monitor.yaml). For another arm, another node name or a namespace (the launch file's
+node_name and namespace), run this with --params (a params file, e.g. describe's) or --urdf,
+--base, --tip, and --node-name / --namespace and --out.
 
   python tools/make_layouts.py                       # regenerate config/ (the tests check it)
+  python tools/make_layouts.py --params my_arm.yaml --namespace /left --out my_layouts
   python tools/make_layouts.py --urdf arm.urdf --base base_link --tip tool0 --out my_layouts
 """
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -36,48 +45,99 @@ FILES = {"plotjuggler": "plotjuggler_monitor.xml", "foxglove": "foxglove_monitor
          "aggregator": "diagnostic_aggregator.yaml"}
 
 #: (plot title, topic, field, which elements): elements "joints" / "translations" /
-#: "rotations" of a JointState topic, or None for a scalar message's field.
-PLOTS = [
-    ("lambda_min of J J^T (mixed units)", M.LAMBDA_MIN_TOPIC, "data", None),
-    ("joint margins [rad; m for prismatic]", M.JOINT_MARGINS_TOPIC, "position", "joints"),
-    ("geometry margins, translations [m]", M.GEOMETRY_MARGINS_TOPIC, "position", "translations"),
-    ("geometry margins, rotations [rad]", M.GEOMETRY_MARGINS_TOPIC, "position", "rotations"),
-    ("dlambda/dtheta", M.JOINT_MARGINS_TOPIC, "velocity", "joints"),
+#: "rotations" of a JointState topic, a tick field's name of ~/scalars ("scalar:<name>"), or
+#: None for a scalar message's field. Each row's plots are side by side: the certified radius
+#: (guaranteed) beside the first-order estimate of the same elements.
+ROWS = [
+    [("lambda_min of J J^T (mixed units)", M.LAMBDA_MIN_TOPIC, "data", None),
+     ("uncertainty box: certified scale s (>= 1: the stated box is certified)", M.SCALARS_TOPIC,
+      "position", "scalar:certified_scale"),
+     ("uncertainty box outcome (0 certified, 1 not certified, 2 unsafe: inside D)",
+      M.SCALARS_TOPIC, "position", "scalar:box_outcome")],
+    [("joint certified radius, guaranteed [rad; m for prismatic]", M.JOINT_MARGINS_TOPIC,
+      "effort", "joints"),
+     ("joint margins, first-order estimate (eq. 9, not a guarantee)", M.JOINT_MARGINS_TOPIC,
+      "position", "joints")],
+    [("geometry certified radius, translations, guaranteed [m]", M.GEOMETRY_MARGINS_TOPIC,
+      "effort", "translations"),
+     ("geometry margins, translations, first-order estimate (eq. 14) [m]",
+      M.GEOMETRY_MARGINS_TOPIC, "position", "translations")],
+    [("geometry certified radius, rotations, guaranteed [rad]", M.GEOMETRY_MARGINS_TOPIC,
+      "effort", "rotations"),
+     ("geometry margins, rotations, first-order estimate (eq. 14) [rad]",
+      M.GEOMETRY_MARGINS_TOPIC, "position", "rotations")],
+    [("dlambda/dtheta", M.JOINT_MARGINS_TOPIC, "velocity", "joints")],
 ]
+PLOTS = [plot for row in ROWS for plot in row]
 #: the statuses the node publishes on /diagnostics: "<node name>: <task>".
 TASKS = [D.LAMBDA_MIN, D.JOINT_MARGINS, D.GEOMETRY_MARGINS, D.UNCERTAINTY_BOX, D.INPUTS]
-HEADER_STAMPED = {M.JOINT_MARGINS_TOPIC, M.GEOMETRY_MARGINS_TOPIC}
+HEADER_STAMPED = {M.JOINT_MARGINS_TOPIC, M.GEOMETRY_MARGINS_TOPIC, M.SCALARS_TOPIC}
 COLORS = ["#1f77b4", "#d62728", "#1ac938", "#ff7f0e", "#f14cc1", "#9467bd", "#17becf",
           "#bcbd22"]
 
 
-def resolve(topic: str, node: str = DEFAULT_NODE_NAME) -> str:
-    """A node-relative name as ROS resolves it for a node in the root namespace."""
-    if topic.startswith("~/"):
-        return f"/{node}/{topic[2:]}"
-    return topic if topic.startswith("/") else f"/{topic}"
+@dataclass(frozen=True)
+class Names:
+    """What the layouts name: the node (name, namespace) and its elements and scalars."""
+
+    elements: dict[str, list[str]]
+    node: str = DEFAULT_NODE_NAME
+    namespace: str = ""
+
+    def resolve(self, topic: str) -> str:
+        """A node-relative (~/x) or relative name as ROS resolves it for this node."""
+        ns = "/" + self.namespace.strip("/") if self.namespace.strip("/") else ""
+        if topic.startswith("~/"):
+            return f"{ns}/{self.node}/{topic[2:]}"
+        return topic if topic.startswith("/") else f"{ns}/{topic}"
 
 
-def elements(urdf: Path | None = None, base: str | None = None, tip: str | None = None
-             ) -> dict[str, list[str]]:
-    """The element names the node puts in its JointState outputs, from the node's own state."""
-    params = yaml.safe_load(resources.config_file("monitor.yaml").read_text())["/**"]
-    params = params["ros__parameters"]
-    config = MonitorConfig(base_link=base or params["base_link"],
-                           tip_link=tip or params["tip_link"],
-                           locations=tuple(params["locations"]))
-    state = MonitorState(config)
+def resolve(topic: str, node: str = DEFAULT_NODE_NAME, namespace: str = "") -> str:
+    """A node-relative name as ROS resolves it for ``node`` in ``namespace``."""
+    return Names({}, node, namespace).resolve(topic)
+
+
+def _params(path: Path) -> dict:
+    """The ros__parameters of a params file (the first node entry: /** or the node's name)."""
     try:
-        text = Path(urdf or resources.pr2_urdf()).read_text(encoding="utf-8")
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        entry = next(iter(doc.values()))["ros__parameters"]
     except OSError as exc:
-        _fail(f"{urdf}: {exc.strerror}")
+        _fail(f"{path}: {exc.strerror}")
+    except (yaml.YAMLError, AttributeError, StopIteration, KeyError, TypeError):
+        _fail(f"{path}: not a params file (node: ros__parameters: ...)")
+    return entry
+
+
+def elements(urdf: Path | None = None, base: str | None = None, tip: str | None = None,
+             params_file: Path | None = None) -> dict[str, list[str]]:
+    """The element names the node puts in its JointState outputs (joints, virtual joints) and
+    the tick fields of ~/scalars, from the node's own state."""
+    from singularity_monitor.core.urdf import UrdfError, read_urdf_file
+
+    params = _params(params_file or resources.config_file("monitor.yaml"))
+    known = {s.name for s in MonitorConfig.specs()}
+    values = {k: tuple(v) if isinstance(v, list) else v for k, v in params.items() if k in known}
+    values.update({k: v for k, v in (("base_link", base), ("tip_link", tip)) if v})
+    text = values.pop("robot_description", "") or None
+    try:
+        config = MonitorConfig(**values)
+    except ValueError as exc:
+        _fail(str(exc))
+    state = MonitorState(config)
+    if urdf is not None or text is None:
+        try:
+            text = read_urdf_file(str(urdf or resources.pr2_urdf())).decode("utf-8")
+        except (UrdfError, UnicodeDecodeError) as exc:
+            _fail(str(exc))
     error = state.set_robot_description(text)
     if state.model is None:
         _fail(str(error))
     virtual = list(state.model.virtual_keys)
     return {"joints": list(state.model.joint_names), "virtual": virtual,
             "translations": [v for v in virtual if v.rsplit("/", 1)[1].startswith("t")],
-            "rotations": [v for v in virtual if v.rsplit("/", 1)[1].startswith("r")]}
+            "rotations": [v for v in virtual if v.rsplit("/", 1)[1].startswith("r")],
+            "scalars": [f.name for f in state.model.tick_fields]}
 
 
 def _fail(message: str) -> None:
@@ -86,98 +146,143 @@ def _fail(message: str) -> None:
     raise SystemExit(2)
 
 
-def series(names: dict[str, list[str]]):
-    """Per plot: (title, topic, [(label, PlotJuggler curve, Foxglove path)])."""
-    for title, topic, field, which in PLOTS:
-        full = resolve(topic)
-        if which is None:
-            curves = [(field, f"{full}/{field}", f"{full}.{field}")]
-        else:
-            order = names["joints" if which == "joints" else "virtual"]
-            index = {n: k for k, n in enumerate(order)}
-            curves = [(n, f"{full}/{n}/{field}", f"{full}.{field}[{index[n]}]")
-                      for n in names[which]]
-        yield title, topic, curves
+def _curves(names: Names, topic: str, field: str, which: str | None):
+    """[(label, PlotJuggler curve, Foxglove path)] of one plot."""
+    full = names.resolve(topic)
+    if which is None:
+        return [(field, f"{full}/{field}", f"{full}.{field}")]
+    if which.startswith("scalar:"):
+        order, chosen = names.elements["scalars"], [which.split(":", 1)[1]]
+        chosen = [n for n in chosen if n in order]  # a model without the box has no scale
+    else:
+        order = names.elements["joints" if which == "joints" else "virtual"]
+        chosen = names.elements[which]
+    index = {n: k for k, n in enumerate(order)}
+    return [(n, f"{full}/{n}/{field}", f"{full}.{field}[{index[n]}]") for n in chosen]
 
 
-def plotjuggler(names: dict[str, list[str]]) -> str:
-    plots = list(series(names))
+def rows(names: Names):
+    """Per row, per plot: (title, topic, [(label, PlotJuggler curve, Foxglove path)])."""
+    for row in ROWS:
+        yield [(title, topic, _curves(names, topic, field, which))
+               for title, topic, field, which in row]
+
+
+def _sizes(count: int) -> str:
+    return ";".join([f"{1 / count:.6f}"] * count)
+
+
+def plotjuggler(names: Names) -> str:
+    layout = list(rows(names))
     lines = ["<?xml version='1.0' encoding='UTF-8'?>",
-             "<!-- Generated by tools/make_layouts.py: edit PLOTS there, not this file. -->",
+             "<!-- Generated by tools/make_layouts.py: edit ROWS there, not this file. -->",
              "<root>", ' <tabbed_widget name="Main Window" parent="main_window">',
              ' <Tab containers="1" tab_name="singularity_monitor">', "  <Container>",
-             f'   <DockSplitter orientation="-" count="{len(plots)}" '
-             f'sizes="{";".join([f"{1 / len(plots):.6f}"] * len(plots))}">']
-    for title, _, curves in plots:
-        lines += [f"    <DockArea name={quoteattr(title)}>",
-                  '     <plot mode="TimeSeries" style="Lines" flip_x="false" flip_y="false">',
-                  "      <limitY/>"]
-        lines += [f"      <curve name={quoteattr(curve)} color=\"{COLORS[k % len(COLORS)]}\"/>"
-                  for k, (_, curve, _) in enumerate(curves)]
-        lines += ["     </plot>", "    </DockArea>"]
+             f'   <DockSplitter orientation="-" count="{len(layout)}" '
+             f'sizes="{_sizes(len(layout))}">']
+    for row in layout:
+        lines.append(f'    <DockSplitter orientation="|" count="{len(row)}" '
+                     f'sizes="{_sizes(len(row))}">')
+        for title, _, curves in row:
+            lines += [f"     <DockArea name={quoteattr(title)}>",
+                      '      <plot mode="TimeSeries" style="Lines" flip_x="false" '
+                      'flip_y="false">', "       <limitY/>"]
+            lines += [f"       <curve name={quoteattr(curve)} "
+                      f"color=\"{COLORS[k % len(COLORS)]}\"/>"
+                      for k, (_, curve, _) in enumerate(curves)]
+            lines += ["      </plot>", "     </DockArea>"]
+        lines.append("    </DockSplitter>")
     lines += ["   </DockSplitter>", "  </Container>", " </Tab>",
               ' <currentTabIndex index="0"/>', " </tabbed_widget>",
               " <use_relative_time_offset enabled=\"1\"/>", " <Plugins>",
               '  <plugin ID="ROS2 Topic Subscriber">', "   <selected_topics>"]
-    topics = sorted({resolve(plot[1]) for plot in PLOTS} | {resolve(M.DIAGNOSTICS_TOPIC)})
+    topics = sorted({names.resolve(plot[1]) for plot in PLOTS}
+                    | {names.resolve(M.DIAGNOSTICS_TOPIC)})
     lines += [f"    <topic name={quoteattr(t)}/>" for t in topics]
     lines += ["   </selected_topics>", "  </plugin>", " </Plugins>",
               ' <previouslyLoaded_Streamer name="ROS2 Topic Subscriber"/>', "</root>", ""]
     return "\n".join(lines)
 
 
-def foxglove(names: dict[str, list[str]]) -> str:
-    config, ids = {}, []
-    for k, (title, topic, curves) in enumerate(series(names)):
-        panel = f"Plot!sm{k}"
-        method = "headerStamp" if topic in HEADER_STAMPED else "receiveTime"
-        config[panel] = {
-            "title": title,
-            "paths": [{"value": path, "label": label, "enabled": True, "timestampMethod": method}
-                      for label, _, path in curves],
-            "showXAxisLabels": True, "showYAxisLabels": True, "showLegend": True,
-            "legendDisplay": "left", "isSynced": True, "xAxisVal": "timestamp"}
-        ids.append(panel)
-    config["DiagnosticSummary!sm"] = {"topicToRender": resolve(M.DIAGNOSTICS_TOPIC),
+def foxglove(names: Names) -> str:
+    config: dict[str, object] = {}
+    row_layouts: list[object] = []
+    k = 0
+    for row in rows(names):
+        panels = []
+        for title, topic, curves in row:
+            panel = f"Plot!sm{k}"
+            k += 1
+            method = "headerStamp" if topic in HEADER_STAMPED else "receiveTime"
+            config[panel] = {
+                "title": title,
+                "paths": [{"value": path, "label": label, "enabled": True,
+                           "timestampMethod": method} for label, _, path in curves],
+                "showXAxisLabels": True, "showYAxisLabels": True, "showLegend": True,
+                "legendDisplay": "left", "isSynced": True, "xAxisVal": "timestamp"}
+            panels.append(panel)
+        row_layout: object = panels[-1]
+        for panel in reversed(panels[:-1]):  # side by side: certified | first-order
+            row_layout = {"first": panel, "second": row_layout, "direction": "row"}
+        row_layouts.append(row_layout)
+    config["DiagnosticSummary!sm"] = {"topicToRender": names.resolve(M.DIAGNOSTICS_TOPIC),
                                       "minLevel": 0, "pinnedIds": [], "hardwareIdFilter": ""}
     layout: object = "DiagnosticSummary!sm"
-    for panel in reversed(ids):  # a column of plots above the diagnostics summary
-        layout = {"first": panel, "second": layout, "direction": "column"}
+    for row_layout in reversed(row_layouts):  # the rows in a column above the diagnostics
+        layout = {"first": row_layout, "second": layout, "direction": "column"}
     doc = {"configById": config, "globalVariables": {}, "userNodes": {},
            "playbackConfig": {"speed": 1}, "layout": layout}
     return json.dumps(doc, indent=2) + "\n"
 
 
-def aggregator() -> str:
-    statuses = [f"{DEFAULT_NODE_NAME}: {task}" for task in TASKS]
-    doc = {"analyzers": {"ros__parameters": {"path": "Aggregation", DEFAULT_NODE_NAME: {
+def aggregator(node: str = DEFAULT_NODE_NAME) -> str:
+    statuses = [D.status_name(node, task) for task in TASKS]
+    doc = {"analyzers": {"ros__parameters": {"path": "Aggregation", node: {
         "type": "diagnostic_aggregator/GenericAnalyzer",
         "path": "Singularity monitor",
         "expected": statuses,
-        "remove_prefix": [DEFAULT_NODE_NAME],
+        "remove_prefix": [node],
         "timeout": 5.0}}}}
     head = ("# diagnostic_aggregator analyzers for the singularity monitor's statuses.\n"
             "# ros2 run diagnostic_aggregator aggregator_node --ros-args --params-file "
             "diagnostic_aggregator.yaml\n"
-            "# Generated by tools/make_layouts.py (status names from the node's code); a node\n"
-            f"# renamed from {DEFAULT_NODE_NAME} needs its name in expected and remove_prefix.\n")
+            "# Generated by tools/make_layouts.py (status names from the node's code); for a\n"
+            "# node not named " + node + ": tools/make_layouts.py --node-name NAME.\n")
     return head + yaml.safe_dump(doc, sort_keys=False, width=100)
 
 
-def render(names: dict[str, list[str]]) -> dict[str, str]:
+def render(names: Names | dict[str, list[str]]) -> dict[str, str]:
+    names = names if isinstance(names, Names) else Names(names)
     return {FILES["plotjuggler"]: plotjuggler(names), FILES["foxglove"]: foxglove(names),
-            FILES["aggregator"]: aggregator()}
+            FILES["aggregator"]: aggregator(names.node)}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--urdf", type=Path, help="URDF (default: the package's PR2 left arm)")
-    parser.add_argument("--base", help="chain base link (default: config/monitor.yaml's)")
-    parser.add_argument("--tip", help="chain tip link (default: config/monitor.yaml's)")
+    parser.add_argument("--params", type=Path, metavar="FILE",
+                        help="the monitor's params file (base_link, tip_link, locations, and "
+                        "its robot_description if set; default: config/monitor.yaml)")
+    parser.add_argument("--urdf", type=Path, help="URDF or xacro file (default: the params "
+                        "file's robot_description, else the package's PR2 left arm)")
+    parser.add_argument("--base", help="chain base link (default: the params file's)")
+    parser.add_argument("--tip", help="chain tip link (default: the params file's)")
+    parser.add_argument("--node-name", default=DEFAULT_NODE_NAME,
+                        help=f"the monitor node's name (default {DEFAULT_NODE_NAME}; the launch "
+                        "file's node_name)")
+    parser.add_argument("--namespace", default="",
+                        help="the monitor node's namespace (default: none; the launch file's "
+                        "namespace)")
     parser.add_argument("--out", type=Path, default=REPO / "config", help="output directory")
     args = parser.parse_args(argv)
+    if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", args.node_name):
+        _fail(f"--node-name {args.node_name!r} is not a ROS node name")
+    if args.namespace and not re.fullmatch(r"/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*/?",
+                                           args.namespace):
+        _fail(f"--namespace {args.namespace!r} is not a ROS namespace")
+    names = Names(elements(args.urdf, args.base, args.tip, args.params), args.node_name,
+                  args.namespace)
     args.out.mkdir(parents=True, exist_ok=True)
-    for name, text in render(elements(args.urdf, args.base, args.tip)).items():
+    for name, text in render(names).items():
         (args.out / name).write_text(text, encoding="utf-8")
         print(args.out / name)
     return 0
