@@ -2,7 +2,7 @@
 
 For each arm (PR2 left arm, Panda, UR5, xArm7, Z1, Kinova, the generated chain) and each Jacobian
 reference, on random configurations within the joint limits (lambda_0 = 0.01 as in
-CERTIFIED.md's table, rows = full):
+docs/derivation.md's table, rows = full):
 
 * Monte Carlo: inside every certified radius (each element alone, [-r, r]) and inside every
   certified box (the configured uncertainty scaled by its certified scale s, all elements at

@@ -88,7 +88,7 @@ def format_table(result) -> str:
 
 
 def box_of(model, result, q) -> dict:
-    """The uncertainty box (CERTIFIED.md §4): the certified scale, the outcome, and a witness
+    """The uncertainty box (docs/derivation.md §4): the certified scale, the outcome, and a witness
     (a point of the box inside the region, re-evaluated with the real kinematics) when the
     search finds one."""
     scale = float(result["certified_scale"])

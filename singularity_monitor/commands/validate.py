@@ -3,10 +3,9 @@
 Finds the joint with the smallest gamma_theta (eq. 9) and the virtual joint with the smallest
 gamma_alpha (eq. 14); re-evaluates the trajectory with constant offsets of 0.5, 0.9, 1.1 and 2 x
 each bound and reports whether lambda_min enters the singular region (Figs. 9, 13); computes
-exact margins (certified root isolation, CERTIFIED.md §1) at the bottleneck steps and on an even
-subsample
-of the trajectory, with first-order/exact ratios, certified radii checked against them and
-the uncertainty box over every tick. Writes OUT/summary.json, plots and
+exact margins (certified root isolation, docs/derivation.md §1) at the bottleneck steps and on an
+even subsample of the trajectory, with first-order/exact ratios, certified radii checked
+against them and the uncertainty box over every tick. Writes OUT/summary.json, plots and
 OUT/report.html (all of it on one self-contained page).
 
 Example:

@@ -18,7 +18,7 @@ or "m" (prismatic, t*).
 Per element, three numbers (all in the element's unit):
 
 * ``first_order``: the paper's estimate (eq. 9, 14), exactly ``MarginModel.evaluate``'s margins.
-* ``exact`` (CERTIFIED.md §1): the smallest |delta| > 0 at which lambda_min(J J^T) = lambda_0
+* ``exact`` (docs/derivation.md §1): the smallest |delta| > 0 at which lambda_min(J J^T) = lambda_0
   moving that element alone, searched both ways within +-pi (rotations) or
   +-``translation_range`` (translations, prismatic joints), by certified stepping polished to
   1e-10. ``inf`` = not reached within the range (``exact_not_reached`` is set); 0 = already
@@ -89,14 +89,14 @@ WITNESS_STEPS = 6
 
 _BOX_REASONS = {
     CK.BOX_OUTSIDE_LIMITS: "a prismatic joint is beyond its position limits, which the box "
-                           "constants (CERTIFIED.md §3) assume",
+                           "constants (docs/derivation.md §3) assume",
 }
 _EXACT_STATUS = ("found", "not_reached", "inside", "unresolved", "touch")
 _EMPTY = np.empty(0)
 
 
 def box_outcome(lambda_min, lambda_0: float, scale):
-    """The box's outcome code (CERTIFIED.md §4) from lambda_min and the certified scale, for
+    """The box's outcome code (docs/derivation.md §4) from lambda_min and the certified scale, for
     one configuration (0-d result) or many (arrays): CK.UNSAFE where the nominal configuration
     is inside the region (a point of every box), else CK.CERTIFIED where scale >= 1, else
     CK.NOT_CERTIFIED (a NaN scale too). The one rule: a witness search (CertifiedModel) can
@@ -174,7 +174,7 @@ class Witness:
 
 @dataclass(frozen=True)
 class ExactResult:
-    """Exact single-error margins (CERTIFIED.md §1) of every element."""
+    """Exact single-error margins (docs/derivation.md §1) of every element."""
 
     plus: np.ndarray          # (E,) smallest delta > 0 reaching lambda_0 along +e
     minus: np.ndarray         # (E,) smallest |delta| along -e
@@ -263,7 +263,7 @@ class CertifiedModel:
     Static facts: ``names``, ``units``, ``weights`` (E,), ``cannot_change`` (E,) bool,
     ``reasons`` (E,) (None, or why an element's global constants are unbounded - the
     single-element radii never need them, see certified_kernels._element), ``box_reason``
-    (None, or why the box has no certificate), ``constants`` (CERTIFIED.md §3).
+    (None, or why the box has no certificate), ``constants`` (docs/derivation.md §3).
     """
 
     model: MarginModel
@@ -408,8 +408,8 @@ class CertifiedModel:
     def witness(self, q: np.ndarray, lamprime: np.ndarray | None = None
                 ) -> tuple[np.ndarray, float]:
         """(delta (E,) in physical units, lambda_min there): the witness search of
-        CERTIFIED.md §4 at q, from the corner -sign(lamprime) w (lamprime in the kernels' units;
-        default: the first-order derivatives at q)."""
+        docs/derivation.md §4 at q, from the corner -sign(lamprime) w (lamprime in the kernels'
+        units; default: the first-order derivatives at q)."""
         q = self._check(np.asarray(q, dtype=np.float64).reshape(-1))
         if lamprime is None:
             lamprime = self.evaluate(q, exact=False, witness=False).dlambda * self._length
@@ -422,7 +422,7 @@ class CertifiedModel:
         return delta * self._length, float(lam)
 
     def exact(self, q: Iterable[float], which: Sequence[int] | None = None) -> ExactResult:
-        """Exact margins (CERTIFIED.md §1) of every element, or of the indices in ``which``
+        """Exact margins (docs/derivation.md §1) of every element, or of the indices in ``which``
         (:class:`~singularity_monitor.core.exact.ExactSolver`, the one implementation)."""
         from singularity_monitor.core.exact import ExactSolver
 

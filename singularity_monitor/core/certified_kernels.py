@@ -1,4 +1,4 @@
-"""Compiled kernels of the certified and exact margins (CERTIFIED.md §1, §2, §4).
+"""Compiled kernels of the certified and exact margins (docs/derivation.md §1, §2, §4).
 
 Public entry points (all numba, ``cache=True, nogil=True``):
 
@@ -10,13 +10,13 @@ Public entry points (all numba, ``cache=True, nogil=True``):
 * :func:`witness_kernel` - the witness search of §4 on the chain with every uncertainty chain
   written in (eq. 6-8, Remark 5.1).
 
-Notation (CERTIFIED.md): G = J J^T on the selected rows, eigenvalues lambda_1 <= ... <= lambda_r,
-eigenvectors x_k, sigma_k = sqrt(lambda_k), y = J^T x_1. Everything is computed in *reference
-coordinates*: the spatial twists for ``reference`` 0, and the tip-relative twists
+Notation (docs/derivation.md): G = J J^T on the selected rows, eigenvalues lambda_1 <= ... <=
+lambda_r, eigenvectors x_k, sigma_k = sqrt(lambda_k), y = J^T x_1. Everything is computed in
+*reference coordinates*: the spatial twists for ``reference`` 0, and the tip-relative twists
 xi^ = A(p) xi (A = [[I, -hat(p)], [0, I]], so J_ee = A(p) J) for ``reference`` 1.
 
 Derivative of J along an element e with reference twist eps^ = (nu^, omega) (eq. 12, 15 with the
-sign erratum of NOTES.md; the end-effector form is the product rule on J_ee = A(p) J):
+sign erratum of docs/derivation.md §5; the end-effector form is the product rule on J_ee = A(p) J):
   spatial:      D_e = ad(eps) J_dn                          (columns after e, bracket [eps, xi])
   end_effector: D_e = U_e J^ + ad(eps^) J^_dn,  U_e = [[0, -hat(nu^)], [0, 0]]
 (the tip velocity nu^ of e adds (omega_c x nu^, 0) to every column; U_e + ad(eps^) =
@@ -95,7 +95,7 @@ def bound_c(rho: float, a: float, b0: float, b1: float) -> float:
 @_jit
 def dprime_holds(s: float, delta: float, L: float, a: float, b0: float, b1: float,
                  bk: np.ndarray, lam: np.ndarray, lam0: float) -> bool:
-    """Bound D' at scale s exactly as CERTIFIED.md §2 states it (Schur complement test).
+    """Bound D' at scale s exactly as docs/derivation.md §2 states it (Schur complement test).
 
     rem = 1/2 s^2 b(s), m = s a + rem, kappa = m / sigma_2, T = (sigma_max + sigma_1) rem + m^2;
     certified if kappa < 1, (1 - kappa)^2 lambda_k > lambda_0 for k >= 2 and
@@ -190,8 +190,8 @@ def _dprime_upper(delta: float, L: float, a: float, b0: float, b1: float, lam: n
 @_jit
 def bound_dprime(delta: float, L: float, a: float, b0: float, b1: float, bk: np.ndarray,
                  lam: np.ndarray, lam0: float, evals: int) -> float:
-    """Bound D' (CERTIFIED.md §2): a certified scale, approaching the largest one. As s -> 0 the
-    condition becomes s sum w_e |lambda'_e| <= lambda_1 - lambda_0: Theorem 1 (eq. 9) and
+    """Bound D' (docs/derivation.md §2): a certified scale, approaching the largest one. As s -> 0
+    the condition becomes s sum w_e |lambda'_e| <= lambda_1 - lambda_0: Theorem 1 (eq. 9) and
     Theorem 2 (eq. 14) for simultaneous errors.
 
     Every min(h, s*(h)) of :func:`_dprime_relaxed` is certified; s*(h) decreases with h and its
@@ -238,7 +238,7 @@ def bound_dprime(delta: float, L: float, a: float, b0: float, b1: float, bk: np.
 @_jit
 def bound_dprime_bisect(delta: float, L: float, a: float, b0: float, b1: float, bk: np.ndarray,
                         lam: np.ndarray, lam0: float, steps: int) -> float:
-    """Bound D' by bisection on :func:`dprime_holds` (CERTIFIED.md §2: left side falls, right
+    """Bound D' by bisection on :func:`dprime_holds` (docs/derivation.md §2: left side falls, right
     side grows with s). Returns the largest scale found to pass. A reference for the tests
     (test_certified checks bound_dprime against it); neither the radii nor the box use it
     (they use :func:`bound_dprime` and :func:`_radii`)."""
@@ -432,7 +432,7 @@ def _element(tw: np.ndarray, e: int, k: int, reference: int, lin: bool, ang: boo
 
     tw[e]: e's twist in reference coordinates; k: the first chain column e moves. (Rows of 2-D
     arrays are passed as (array, index): a view per element costs more than its arithmetic.)
-    N_ee is the configuration-specific second-derivative bound along e alone (CERTIFIED.md §3
+    N_ee is the configuration-specific second-derivative bound along e alone (docs/derivation.md §3
     bracket bounds
     with the current twist norms): spatial, rotation e through axis distance n_e: the columns
     after e move on circles about e's axis, ||nu_d|| grows by at most 2 n_e, so per column
@@ -623,7 +623,7 @@ def _single_relaxed(h: float, delta: float, L: float, a: float, b: float, b2: fl
 @_inline
 def _single_radius(delta: float, rho: float, spec: np.ndarray, inv: np.ndarray, dl: float,
                    fro: float, nn: float, bk: np.ndarray) -> float:
-    """max(bound C, bound D') for one element alone (w = its unit vector), CERTIFIED.md §2.
+    """max(bound C, bound D') for one element alone (w = its unit vector), docs/derivation.md §2.
 
     D' by :func:`_single_relaxed` and regula falsi as in :func:`bound_dprime` (5 evaluations);
     skipped when C already reaches D''s upper bound. inv[k] = 1 / lambda_k (k >= 3)."""
@@ -702,7 +702,7 @@ def _relaxed_lane(h: float, delta: float, L: float, a: float, nn: float, b2: flo
 def _radii(delta: float, rho: float, spec: np.ndarray, inv: np.ndarray, skip: np.ndarray,
            dl: np.ndarray, fro: np.ndarray, nn: np.ndarray, bk: np.ndarray,
            radius: np.ndarray, work: np.ndarray) -> None:
-    """max(bound C, bound D') of every element alone (CERTIFIED.md §2), as
+    """max(bound C, bound D') of every element alone (docs/derivation.md §2), as
     :func:`_single_radius` computes it for one, in loops over the elements whose bodies have
     no data-dependent branches (so they vectorise): C; D''s upper bound hi; h0 = min(s*(0),
     hi) (above the D' fixed point), t = s*(h0) (certified), then SINGLE_EVALS - 3 regula falsi
@@ -1022,8 +1022,8 @@ def _path_point(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translati
     """J and e's twist in reference coordinates after moving element e alone by d.
 
     Columns before e are unchanged, the columns from k on become Ad(exp(eps d)) xi' and the tip
-    p -> exp(eps d) p (CERTIFIED.md §1: J(d) = [J_before, Ad J_after]); e's own spatial twist is
-    unchanged (exp(eps d) fixes it)."""
+    p -> exp(eps d) p (docs/derivation.md §1: J(d) = [J_before, Ad J_after]); e's own spatial twist
+    is unchanged (exp(eps d) fixes it)."""
     n = J0.shape[1]
     e = np.empty((4, 4))
     K._exp_twist(g[:3], g[3:], translation, d, e)
@@ -1225,7 +1225,7 @@ def _exact_direction_certified(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k:
                                translation: bool, sign: float, reference: int,
                                rows: np.ndarray, lam0: float, rng: float, tol: float,
                                maxit: int, start: float) -> tuple:
-    """Fallback: step by the certified radius of e alone (max(C, D'), CERTIFIED.md §2) at the
+    """Fallback: step by the certified radius of e alone (max(C, D'), docs/derivation.md §2) at the
     current point, from ``start`` on; it rules out a crossing within it and is >= g / K_e (§1)
     since ||D_e|| <= K_e. Returns (margin, status, steps)."""
     n = J0.shape[1]
@@ -1279,7 +1279,7 @@ TAYLOR_ORDER = 4
 def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation: bool,
                   reference: int, rows: np.ndarray, lam0: float, rng: float, tol: float,
                   maxit: int, out: np.ndarray, status: np.ndarray, steps: np.ndarray) -> None:
-    """Exact margin of one element in both directions (CERTIFIED.md §1).
+    """Exact margin of one element in both directions (docs/derivation.md §1).
 
     J0 (6, n): spatial Jacobian of the real columns; p0: tip position; g: e's spatial twist
     (unit omega, or omega = 0 for a translation); k: first column e moves; lambda_min(J0) must
@@ -1579,7 +1579,7 @@ def witness_kernel(q: np.ndarray, col_of: np.ndarray, joint_col: np.ndarray,
                    prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
                    lam0: float, weights: np.ndarray, lamprime: np.ndarray, steps: int,
                    delta: np.ndarray) -> float:
-    """Witness search in the box |delta_e| <= w_e (CERTIFIED.md §4); returns lambda_min there.
+    """Witness search in the box |delta_e| <= w_e (docs/derivation.md §4); returns lambda_min there.
 
     The augmented chain holds every real joint and every uncertainty chain (eq. 6-8, Remark
     5.1); col_of (E,): its column of each element (MarginModel order); joint_col (n,): the

@@ -1,11 +1,12 @@
-"""Configuration-independent constants of a chain for certified margins (CERTIFIED.md §3).
+"""Configuration-independent constants of a chain for certified margins (docs/derivation.md §3).
 
 The *elements* are every real joint of the chain and the six virtual joints tx..rz (eq. 6) of
 every configured uncertainty location, in MarginModel order (``joint_names`` then
 ``virtual_names``). Along the chain they sit in the order: the virtual joints at the base, joint
 1, the virtual joints after joint 1, joint 2, ... ; :attr:`ElementTable.key` encodes that order.
 
-Twist norms (CERTIFIED.md §3). A rotation element (revolute/continuous joint, r* virtual joint)
+Twist norms (docs/derivation.md §3). A rotation element (revolute/continuous joint, r* virtual
+joint)
 has a twist (nu, omega) with ||omega|| = W = 1 and ||nu|| = W * (distance of its axis from the
 origin of the frame the twist is written in). A translation element (prismatic joint, t* virtual
 joint) has omega = 0 and ||nu|| = 1. Two frames are used:
@@ -19,7 +20,7 @@ joint) has omega = 0 and ||nu|| = 1. Two frames are used:
 * end_effector: the tip point (J_ee = A(p) J, p the tip origin). Lambda_tip_e bounds the distance
   from e's axis to the tip: the same sum taken from e to the tip.
 
-Bracket bounds (CERTIFIED.md §3, eq. 12-13 with the sign erratum of NOTES.md):
+Bracket bounds (docs/derivation.md §3, eq. 12-13 with the sign erratum of docs/derivation.md §5):
 ||nu_[a,b]|| <= W_a V_b + W_b V_a, ||omega_[a,b]|| <= W_a W_b. For elements e <= f (chain order)
 the second derivative d2J/de df (eq. 12, 15 differentiated once more) has, per column d:
 
@@ -35,7 +36,7 @@ the second derivative d2J/de df (eq. 12, 15 differentiated once more) has, per c
 N_ef = sqrt(sum_d lin^2 [translation rows] + ang^2 [rotation rows]). lin is linear in the V's,
 which are affine in s, so by the triangle inequality N_ef(s) <= N0_ef + s N1_ef with N0 from
 Lambda0 and N1 = sqrt(sum_d lin(Lambda1)^2); the box's w^T N w <= b0 + s b1. K_e (the global
-bound on ||dJ/de||_F, the Lipschitz constant of sigma_min along e, CERTIFIED.md §1) from the
+bound on ||dJ/de||_F, the Lipschitz constant of sigma_min along e, docs/derivation.md §1) from the
 first-derivative columns: spatial lin = W_e V_d + W_d V_e, ang = W_e W_d for d after e;
 end_effector lin = W_e V^_d, ang = W_e W_d for d at/after e, lin = W_d V^_e for d before e.
 An element with K_e = 0 provably cannot change J (e.g. a geometry error after the last joint
@@ -112,7 +113,7 @@ def element_table(chain, locations: Sequence[str]) -> ElementTable:
 
 @dataclass(frozen=True)
 class ChainConstants:
-    """CERTIFIED.md §3 constants for one (chain, locations, reference, rows).
+    """docs/derivation.md §3 constants for one (chain, locations, reference, rows).
 
     Arrays are indexed by element (MarginModel order). ``lam_base`` / ``lam_tip`` are Lambda0 and
     Lambda0_tip of rotation elements (0 for translations), with prismatic joints anywhere within
@@ -165,7 +166,7 @@ class ChainConstants:
             return math.inf, math.inf, (
                 "the uncertainty box has no certificate: prismatic joint(s) "
                 f"{', '.join(self.unlimited)} without position limits make the distance bound "
-                "Lambda of CERTIFIED.md §3 unbounded")
+                "Lambda of docs/derivation.md §3 unbounded")
         wa = w[active]
         return float(wa @ sub0 @ wa), float(wa @ n1[np.ix_(active, active)] @ wa), None
 
@@ -248,7 +249,7 @@ def _second_bounds(table: ElementTable, w: np.ndarray, v: np.ndarray, reference:
 
 def chain_constants(chain, locations: Sequence[str], reference: str, rows: str
                     ) -> ChainConstants:
-    """Lambda0, N0_ef and K_e of CERTIFIED.md §3 for a chain and its uncertainty locations."""
+    """Lambda0, N0_ef and K_e of docs/derivation.md §3 for a chain and its uncertainty locations."""
     if reference not in ("spatial", "end_effector"):
         raise ModelError(f"reference must be spatial or end_effector, got {reference!r}")
     if rows not in ("full", "translation", "rotation"):

@@ -1,4 +1,4 @@
-"""Exact single-error margins (CERTIFIED.md §1): the true first crossing, never a grid guess.
+"""Exact single-error margins (docs/derivation.md §1): the true first crossing, never a grid guess.
 
 The exact margin of a coordinate c (a joint theta_j, or a virtual joint alpha of an uncertainty
 chain, eq. 6-8) at a configuration is the smallest |delta| > 0 at which lambda_min of J J^T
@@ -13,7 +13,7 @@ det(J J^T - lambda_0 I) is an exact trigonometric (rotation) or algebraic (trans
 polynomial of degree <= 2 rows; its first root is the first crossing, found by steps that are
 certified to contain no root (Taylor bound with a rigorous remainder), so no dip is missed
 however narrow, then polished to ``tol`` (1e-10) on the real kinematics. A fallback steps by
-the certified radius of CERTIFIED.md §2 (a rigorous Lipschitz-type step >= g / K_e).
+the certified radius of docs/derivation.md §2 (a rigorous Lipschitz-type step >= g / K_e).
 """
 from __future__ import annotations
 

@@ -46,7 +46,7 @@ def bracket(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Lie bracket [a, b] = (w_a x v_b - w_b x v_a, w_a x w_b).
 
     Lemma 1 (eq. 13) prints the linear part as w_a x v_b - v_a x w_b, which has the wrong sign
-    on its second term (see NOTES.md, errata); this is the corrected form.
+    on its second term (see docs/derivation.md §5); this is the corrected form.
     """
     va, wa, vb, wb = a[:3], a[3:], b[:3], b[3:]
     return np.concatenate([np.cross(wa, vb) - np.cross(wb, va), np.cross(wa, wb)])

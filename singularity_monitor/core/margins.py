@@ -75,7 +75,7 @@ class MarginSettings:
     #: metres per length unit of J's linear rows (J's linear rows are divided by it): makes
     #: lambda_0 mean the same on a small and a large arm (docs/core.md, "Choosing lambda_0")
     length_scale: float = 1.0
-    #: the stated uncertainties, all errors at once (the certified box, CERTIFIED.md §2, §4)
+    #: the stated uncertainties, all errors at once (the certified box, docs/derivation.md §2, §4)
     uncertainty: Uncertainty = field(default_factory=Uncertainty)
     #: also compute the exact single-error margins every tick (~1 ms per configuration)
     exact: bool = False
@@ -296,7 +296,7 @@ class MarginModel:
         if scale != 1.0:
             self._rescale = {f.name: self.element_length ** f.length_power
                              for f in self.fields if f.scope is S.Scope.ELEMENT}
-        #: the certified radii and box (CERTIFIED.md §2-4) on a chain of real joints (every
+        #: the certified radii and box (docs/derivation.md §2-4) on a chain of real joints (every
         #: model the nodes and commands build; the augmented chains of the exact search have
         #: virtual joints and need none)
         self.certifier: CertifiedModel | None = None
@@ -468,7 +468,7 @@ class MarginModel:
         return BatchMargins(self, self._values(raw), eig)
 
     def witness(self, q: Iterable[float]):
-        """The witness search of CERTIFIED.md §4 at q (``Witness`` or None: no point of the
+        """The witness search of docs/derivation.md §4 at q (``Witness`` or None: no point of the
         box found inside the region) - about 0.1 ms, so not part of a tick."""
         if self.certifier is None:
             return None

@@ -132,7 +132,7 @@ _OUTCOME_RULE: list[Callable[..., np.ndarray]] = []
 
 
 def _box_outcome(raw: Raw) -> np.ndarray:
-    """CERTIFIED.md §4 per tick by the one rule, certified.box_outcome: 2 unsafe (inside the
+    """docs/derivation.md §4 per tick by the one rule, certified.box_outcome: 2 unsafe (inside the
     region: the nominal configuration is a point of every box; never with lambda_0 <= 0),
     0 certified (scale >= 1), 1 not certified (also NaN). A witness search, which can turn 1
     into 2, is not run per tick (MarginModel.witness, the monitor's slow thread). The rule is
@@ -159,8 +159,9 @@ FIELDS: tuple[OutputField, ...] = (
         "certified_scale", Scope.TICK, "largest scale s of the configured uncertainty box "
         "(every joint, translation and rotation error at once) that is certified outside the "
         "region: s >= 1 guarantees it for every combination of errors within the stated "
-        "uncertainties (CERTIFIED.md §2, bounds C and D'); inf with no uncertainty configured, "
-        "NaN when no certificate can be given (a prismatic joint without limits)", "1",
+        "uncertainties (docs/derivation.md §2, bounds C and D'); inf with no uncertainty "
+        "configured, NaN when no certificate can be given (a prismatic joint without limits)",
+        "1",
         lambda raw: _present(raw.box, "box")[:, 0], label="certified box scale s",
         status_key="certified_scale", topic_slot=None, reduce="min", needs="certified"),
     OutputField(
@@ -181,14 +182,14 @@ FIELDS: tuple[OutputField, ...] = (
         topic_slot="position", summary=True, reduce="min"),
     OutputField(
         "certified", Scope.ELEMENT, "certified radius: while this error alone stays within "
-        "it, lambda_min >= lambda_0 is guaranteed (CERTIFIED.md §2, max of bounds C and D'); "
+        "it, lambda_min >= lambda_0 is guaranteed (docs/derivation.md §2, max of bounds C and D'); "
         "0 inside the region, inf when the element cannot change J", "{unit}",
         lambda raw: _present(raw.certified, "certified"), label="certified radius",
         status_key="certified/{key}", topic_slot="effort", summary=True, reduce="min",
         needs="certified"),
     OutputField(
         "exact", Scope.ELEMENT, "exact margin: the smallest |delta| at which lambda_min "
-        "reaches lambda_0 moving this error alone (CERTIFIED.md §1, polished to 1e-10), "
+        "reaches lambda_0 moving this error alone (docs/derivation.md §1, polished to 1e-10), "
         "searched within ±pi rad or ±translation_range m; inf when not reached within the "
         "range, 0 inside the region", "{unit}", lambda raw: _present(raw.exact, "exact"),
         label="exact margin", status_key="exact/{key}", summary=True, reduce="min", needs="exact"),

@@ -165,7 +165,7 @@ def margins_status(node_name: str, task: str, hardware_id: str, elements: Sequen
 def box_status(node_name: str, hardware_id: str, model, *, latest: float | None,
                window_min: float, worst: int, ticks: int, slow, now: float,
                window_began: float | None = None) -> Status:
-    """``uncertainty box``: every stated error at once (CERTIFIED.md §4).
+    """``uncertainty box``: every stated error at once (docs/derivation.md §4).
 
     OK (``certified``): every tick of the window had a certified scale >= 1, i.e. lambda_min
     >= lambda_0 is guaranteed for every combination of errors within the stated

@@ -1,7 +1,7 @@
 """The monitor's expensive numbers, off the tick path: exact margins and the box witness.
 
 An exact margin costs about 1 ms per configuration for a 7-joint arm with every location
-(CERTIFIED.md §1), a witness search about 0.1 ms (§4): too much for every 1 kHz tick. A thread
+(docs/derivation.md §1), a witness search about 0.1 ms (§4): too much for every 1 kHz tick. A thread
 of its own takes the latest ticked configuration at ``rate`` Hz (default 10), computes them
 with the model that ticked it, and keeps the result for the next /diagnostics. The tick only
 hands over a reference (:meth:`SlowMargins.submit`: no copy beyond the configuration, no lock

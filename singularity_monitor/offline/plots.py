@@ -468,7 +468,7 @@ def exact_ratio_plot(path: Path, names: Sequence[str], ratios: np.ndarray, title
 def three_margins_plot(path: Path, t: np.ndarray,
                        elements: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray, str]],
                        stated: Mapping[str, float | None] | None = None) -> str:
-    """First-order estimate (eq. 9 / 14), certified radius (CERTIFIED.md §2) and exact margin
+    """First-order estimate (eq. 9 / 14), certified radius (docs/derivation.md §2) and exact margin
     (§1) of each element in ``elements`` (name -> (first, certified, exact, unit)) over the
     ticks ``t``, one panel each: the exact curve is the truth, the certified one must stay
     below it, the first-order one is above it where the paper's estimate is unsafe;

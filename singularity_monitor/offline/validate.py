@@ -13,9 +13,9 @@ ROS-free. Given a :class:`~singularity_monitor.offline.replay.Trajectory`:
 3. Exact margins (:mod:`singularity_monitor.core.exact`) at the two bottleneck steps for every
    joint and virtual joint, and on an even subsample of the trajectory: first-order / exact
    ratios and the fraction of steps where the first-order bound was optimistic (larger than
-   the exact margin); certified radii (CERTIFIED.md §2) against the same exact margins, which
+   the exact margin); certified radii (docs/derivation.md §2) against the same exact margins, which
    they must never exceed (a count of the pairs where one does is reported, and is 0).
-4. The uncertainty box (CERTIFIED.md §4) over every tick: outcome counts, the smallest
+4. The uncertainty box (docs/derivation.md §4) over every tick: outcome counts, the smallest
    certified scale, and a witness at that tick when the box is not certified there.
 """
 from __future__ import annotations
@@ -88,7 +88,7 @@ def _above(certified: float, exact: float) -> bool:
 
 
 def _box_summary(model, q: np.ndarray, t: np.ndarray) -> dict:
-    """The uncertainty box (CERTIFIED.md §4) at every tick, the witness search included (about
+    """The uncertainty box (docs/derivation.md §4) at every tick, the witness search included (about
     0.1 ms a tick, fine offline): outcome counts, the smallest certified scale, and the first
     tick proven unsafe with its witness (a point of the box inside the region)."""
     cert = model.certifier

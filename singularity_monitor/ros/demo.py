@@ -33,7 +33,7 @@ MONITOR_NAME = "singularity_monitor"
 class Bottleneck:
     """A group's bottleneck over the ticks outside D (the shared rule), with its three numbers
     at that tick: the first-order margin (eq. 9 / 14, the paper's estimate), the certified
-    radius and the exact margin (CERTIFIED.md §2, §1)."""
+    radius and the exact margin (docs/derivation.md §2, §1)."""
 
     key: str
     first_order: float
