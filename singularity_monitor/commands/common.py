@@ -76,7 +76,8 @@ def build_model(args: argparse.Namespace, urdf_text: str | None = None,
     base = args.base or recorded.get("base_link") or (defaults["base_link"] if use_pr2 else None)
     tip = args.tip or recorded.get("tip_link") or (defaults["tip_link"] if use_pr2 else None)
     if base is None or tip is None:
-        raise UsageError("--base and --tip are required with a URDF other than the PR2 default")
+        raise UsageError("--base and --tip are required with a URDF other than the PR2 default "
+                         "(python -m singularity_monitor describe --urdf FILE lists its chains)")
     try:
         lambda0 = setting("lambda_0", "lambda0")
         lambda0 = DEFAULT_LAMBDA_0 if lambda0 is None else float(lambda0)
