@@ -210,3 +210,23 @@ def test_bad_node_name_is_one_line(capsys):
     assert info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--node-name" in err
+
+
+def test_layouts_for_a_params_file_written_by_describe(tmp_path, capsys):
+    """The onboarding path: describe's params file (URDF inside) -> layouts naming that arm's
+    joints, as the loader reads them from the URDF."""
+    from paths import erd_robots
+
+    from singularity_monitor.commands.main import main
+    from singularity_monitor.core.urdf import load_urdf
+
+    urdf = erd_robots() / "solo_description" / "robots" / "solo12.urdf"
+    params = tmp_path / "solo.yaml"
+    assert main(["describe", "--urdf", str(urdf), "--params-out", str(params)]) == 0
+    gen = _generator()
+    names = gen.elements(params_file=params)
+    assert names["joints"] == load_urdf(str(urdf)).chain("base_link", "FL_FOOT").names
+    curves, _ = _plotjuggler(gen.render(names)["plotjuggler_monitor.xml"])
+    joints = f"/{DEFAULT_NODE_NAME}/joint_margins"
+    assert {e for e, f in curves[joints] if f == "effort"} == {"FL_HAA", "FL_HFE", "FL_KFE"}
+    capsys.readouterr()
