@@ -96,7 +96,8 @@ def run(exe: Path, *args: str, install: Path, cwd: Path, timeout: float = 120,
 def test_installed_layout(workspace):
     share = workspace / "share" / PACKAGE
     for rel in ("package.xml", "urdf/pr2_left_arm.urdf", "config/pr2_left_arm.yaml",
-                "config/monitor.yaml", "config/plotjuggler_monitor.xml",
+                "config/monitor.yaml", "config/monitor_template.yaml",
+                "config/plotjuggler_monitor.xml",
                 "config/foxglove_monitor.json", "config/diagnostic_aggregator.yaml",
                 "launch/monitor.launch.py", "bags/reference/metadata.yaml"):
         assert (share / rel).is_file(), rel
