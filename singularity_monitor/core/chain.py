@@ -9,6 +9,21 @@ import numpy as np
 from singularity_monitor.core.elements import BASE, VIRTUAL_AXES, virtual_key
 from singularity_monitor.errors import ModelError
 
+#: Most real joints between base and tip (issue 16). A model's tables grow as E^2 with its
+#: E = 7 n + 6 elements (joints plus the virtual joints of every uncertainty location): at 100
+#: joints one model takes under 1 s and about 40 MB to build (bench/bench_model_size.py, the
+#: table in docs/reliability.md "Model size"); 300 took 5 s and 280 MB. Checked when the chain
+#: is built, before any table of the model exists.
+MAX_CHAIN_JOINTS = 100
+
+
+def check_joint_count(count: int, base_link: str, tip_link: str) -> None:
+    """ModelError (one line) if a chain of ``count`` real joints is over MAX_CHAIN_JOINTS."""
+    if count > MAX_CHAIN_JOINTS:
+        raise ModelError(f"the chain from {base_link!r} to {tip_link!r} has {count} moving "
+                         f"joints, over the limit of {MAX_CHAIN_JOINTS} "
+                         "(docs/reliability.md, Model size)")
+
 
 @dataclass(frozen=True)
 class JointInfo:
@@ -43,6 +58,10 @@ class Chain:
     twists: np.ndarray  # (n, 6)
     frames: np.ndarray  # (n, 4, 4)
     tip: np.ndarray  # (4, 4)
+
+    def __post_init__(self) -> None:
+        check_joint_count(sum(1 for j in self.joints if not j.virtual), self.base_link,
+                          self.tip_link)
 
     @property
     def n(self) -> int:

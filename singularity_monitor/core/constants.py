@@ -49,10 +49,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from singularity_monitor.core.chain import MAX_CHAIN_JOINTS
 from singularity_monitor.core.elements import VIRTUAL_AXES, virtual_key
 from singularity_monitor.errors import ModelError
 
-__all__ = ["ChainConstants", "ElementTable", "chain_constants", "element_table"]
+__all__ = ["MAX_ELEMENTS", "ChainConstants", "ElementTable", "chain_constants", "element_table"]
+
+#: Most elements of one model: every location of the longest chain accepted (7 n + 6). With it
+#: each (E, E) float table below is at most 4 MB (docs/reliability.md, Model size).
+MAX_ELEMENTS = 7 * MAX_CHAIN_JOINTS + 6
 
 @dataclass(frozen=True)
 class ElementTable:
@@ -75,7 +80,10 @@ def _m(a, b):
     """Elementwise product in which a zero factor wins over inf (0 x unbounded = 0)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     with np.errstate(invalid="ignore"):
-        return np.where((a == 0.0) | (b == 0.0), 0.0, a * b)
+        prod = a * b
+        if not np.isnan(prod).any():  # no 0 x inf: the product is already right (fast path
+            return prod               # for the (E, E) tables of a long chain)
+        return np.where((a == 0.0) | (b == 0.0), 0.0, prod)
 
 
 def element_table(chain, locations: Sequence[str]) -> ElementTable:
@@ -200,49 +208,92 @@ def _walk(table: ElementTable, travel: np.ndarray, segments: tuple, lengths: boo
     return lam_base, lam_tip
 
 
+def _column_sums(w: np.ndarray, v: np.ndarray, n: int) -> dict[str, np.ndarray]:
+    """Sums over the chain's columns (the first ``n`` elements, in chain order), each indexed
+    by i = 0..n: ``vv``, ``wv``, ``ww`` over the columns d >= i of V_d^2, W_d V_d, W_d^2, and
+    ``ww_before`` over d < i of W_d^2. Every term is >= 0, so inf stays inf (no subtraction)."""
+    wd, vd = w[:n], v[:n]
+
+    def suffix(x: np.ndarray) -> np.ndarray:
+        out = np.zeros(n + 1)
+        out[:n] = np.cumsum(x[::-1])[::-1]
+        return out
+
+    ww = _m(wd, wd)
+    before = np.zeros(n + 1)
+    before[1:] = np.cumsum(ww)
+    return {"vv": suffix(_m(vd, vd)), "wv": suffix(_m(wd, vd)), "ww": suffix(ww),
+            "ww_before": before}
+
+
 def _second_bounds(table: ElementTable, w: np.ndarray, v: np.ndarray, reference: str,
                    rows: str, ang: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """(N (E, E), K (E,)) from per-element bounds W (``w``) and V (``v``) (module docstring).
 
     With ``ang=False`` the rotation-row parts are left out (used for the growth N1, whose
     angular parts do not grow with travel).
+
+    Memory O(E^2), time O(E^2 + E n) (issue 16: the per-column (E, E, n) table of the direct
+    sum was 2 GB at 100 joints). The column sum of N_ef^2 is expanded so that only sums over
+    columns remain, and those are suffix sums over the chain's columns (columns are in chain
+    order, so "d after f" is "d >= the first column after f"). For e at or before f:
+
+    * spatial, lin_d = A V_d + B W_d with A = W_e W_f, B = W_e V_f + W_f V_e, ang_d = A W_d:
+      sum_{d after f} lin_d^2 = A^2 S_vv + 2 A B S_vw + B^2 S_ww, sum ang_d^2 = A^2 S_ww;
+    * end_effector, d at/after f: lin_d = A V_d, ang_d = A W_d; d before f:
+      lin_d = W_e V_f W_d: sum lin^2 = A^2 S_vv(>= f) + (W_e V_f)^2 S_ww(< f),
+      sum ang^2 = A^2 S_ww(>= f).
+
+    Every term is >= 0 (no cancellation: the result equals the direct sum to a few ulps,
+    test/test_model_size.py) and a zero factor wins over inf, as in the direct sum.
     """
     n = int((table.joint >= 0).sum())
     lin_rows = rows in ("full", "translation")
     ang_rows = ang and rows in ("full", "rotation")
     key = table.key
+    sums = _column_sums(w, v, n)
+    cuts = key[:n]  # the chain columns' keys, increasing
+    e1, d1 = w[:, None], w[None, :n]
+    v1e, v1d = v[:, None], v[None, :n]
+    k1e, k1d = key[:, None], key[None, :n]
 
-    def norm(lin: np.ndarray, angular: np.ndarray, keep: np.ndarray, axis: int) -> np.ndarray:
+    def norm1(lin: np.ndarray, angular: np.ndarray, keep: np.ndarray) -> np.ndarray:
         s = np.zeros(np.broadcast_shapes(lin.shape, angular.shape, keep.shape))
         if lin_rows:
             s = s + _m(lin, lin)
         if ang_rows:
             s = s + _m(angular, angular)
-        return np.sqrt(np.where(keep, s, 0.0).sum(axis=axis))
+        return np.sqrt(np.where(keep, s, 0.0).sum(axis=1))
 
-    # element e -> [:, None, None], f -> [None, :, None], column d -> [None, None, :]
-    we, wf, wd = w[:, None, None], w[None, :, None], w[None, None, :n]
-    ve, vf, vd = v[:, None, None], v[None, :, None], v[None, None, :n]
-    kf, kd = key[None, :, None], key[None, None, :n]
-    e1, d1 = w[:, None], w[None, :n]
-    v1e, v1d = v[:, None], v[None, :n]
-    k1e, k1d = key[:, None], key[None, :n]
+    upper = key[:, None] <= key[None, :]  # e at or before f, in chain order
+    wa = _m(w[:, None], w[None, :])       # A = W_e W_f (symmetric)
+    a2 = _m(wa, wa)
     if reference == "spatial":
-        # dJ/de, column d after e: [eps_e, xi_d]
-        K = norm(_m(e1, v1d) + _m(d1, v1e), _m(e1, d1), k1d > k1e, axis=1)
-        # d2J/de df for e at or before f, column d after both: [eps_e, [eps_f, xi_d]]
-        lin = _m(we, _m(wf, vd) + _m(wd, vf)) + _m(_m(wf, wd), ve)
-        N = norm(lin, _m(_m(we, wf), wd), kd > kf, axis=2)
-    else:
-        down = k1d >= k1e
-        lin1 = np.where(down, _m(e1, v1d), _m(d1, v1e))
-        K = norm(lin1, np.where(down, _m(e1, d1), 0.0), np.ones_like(down), axis=1)
-        down2 = kd >= kf
-        lin = np.where(down2, _m(_m(we, wf), vd), _m(_m(we, wd), vf))
-        angular = np.where(down2, _m(_m(we, wf), wd), 0.0)
-        N = norm(lin, angular, np.ones_like(down2), axis=2)
-    # the formulas hold for e at or before f: mirror the upper triangle (in chain order)
-    upper = key[:, None] <= key[None, :]
+        # dJ/de, column d after e: [eps_e, xi_d]  (E x n: no cube)
+        K = norm1(_m(e1, v1d) + _m(d1, v1e), _m(e1, d1), k1d > k1e)
+        # columns after both e and f: d >= the first column after the later of the two
+        first = np.searchsorted(cuts, key, side="right")
+        p = np.maximum(first[:, None], first[None, :])
+        b = _m(w[:, None], v[None, :]) + _m(v[:, None], w[None, :])
+        total = np.zeros((table.size, table.size))
+        if lin_rows:
+            total = total + (_m(a2, sums["vv"][p]) + 2.0 * _m(_m(wa, b), sums["wv"][p])
+                             + _m(_m(b, b), sums["ww"][p]))
+        if ang_rows:
+            total = total + _m(a2, sums["ww"][p])
+        return np.sqrt(total), K
+    down = k1d >= k1e
+    lin1 = np.where(down, _m(e1, v1d), _m(d1, v1e))
+    K = norm1(lin1, np.where(down, _m(e1, d1), 0.0), np.ones_like(down))
+    # the formulas hold for e at or before f: N_up[e, f] for that order, then mirrored
+    at_f = np.searchsorted(cuts, key, side="left")[None, :]  # first column at or after f
+    total = np.zeros((table.size, table.size))
+    if lin_rows:
+        wv = _m(w[:, None], v[None, :])  # W_e V_f
+        total = total + _m(a2, sums["vv"][at_f]) + _m(_m(wv, wv), sums["ww_before"][at_f])
+    if ang_rows:
+        total = total + _m(a2, sums["ww"][at_f])
+    N = np.sqrt(total)
     return np.where(upper, N, N.T), K
 
 
@@ -254,6 +305,9 @@ def chain_constants(chain, locations: Sequence[str], reference: str, rows: str
     if rows not in ("full", "translation", "rotation"):
         raise ModelError(f"rows must be full, translation or rotation, got {rows!r}")
     table = element_table(chain, locations)
+    if table.size > MAX_ELEMENTS:  # the (E, E) tables below: memory bounded before they exist
+        raise ModelError(f"{table.size} elements (joints and virtual joints) are over the limit "
+                         f"of {MAX_ELEMENTS} (docs/reliability.md, Model size)")
     n = chain.n
     origins = np.vstack([np.zeros(3), chain.frames[:, :3, 3]])  # base, then joint frames at 0
     segments = (np.linalg.norm(np.diff(origins, axis=0), axis=1),  # ||t_m||, fixed joints folded

@@ -31,7 +31,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from singularity_monitor.core.chain import Chain, JointInfo
+from singularity_monitor.core.chain import Chain, JointInfo, check_joint_count
 from singularity_monitor.core.files import FileRefused, read_regular_file
 from singularity_monitor.core.lie import rpy_matrix, transform
 from singularity_monitor.errors import UrdfError
@@ -255,6 +255,8 @@ def _extract_chain(robot: Robot, base_link: str, tip_link: str) -> Chain:
         path.append(joint)
         link = joint.parent
     path.reverse()
+    # the size limit before any per-joint work (a 10,000-joint URDF is refused in milliseconds)
+    check_joint_count(sum(1 for j in path if j.type in _MOVING), base_link, tip_link)
 
     infos: list[JointInfo] = []
     twists: list[np.ndarray] = []

@@ -182,8 +182,8 @@ class MonitorState:
             return PreparedUrdf(config, None, None, f"robot_description rejected: {exc}")
         try:
             return PreparedUrdf(config, robot, build_model(robot, config), None)
-        except ValueError as exc:
-            return PreparedUrdf(config, robot, None, f"robot {robot.name!r}: {exc}")
+        except (ValueError, MemoryError) as exc:  # MemoryError: never out of the callback
+            return PreparedUrdf(config, robot, None, f"robot {robot.name!r}: {one_line(exc)}")
 
     def use_urdf(self, prepared: PreparedUrdf) -> str | None:
         """Apply a :meth:`prepare_urdf` result (cheap, unless the parameters changed since:
