@@ -5,7 +5,10 @@ joint of an uncertainty chain (Theorem 2, eq. 6 and 14) between a joint and the 
 key, unit and whether it can change the Jacobian are decided here, once:
 
 * key: the joint name, or ``"<location>/<axis>"`` for a virtual joint (``location`` is ``base``
-  or the joint the uncertainty chain follows, ``axis`` one of tx ty tz rx ry rz);
+  or the joint the uncertainty chain follows, ``axis`` one of tx ty tz rx ry rz); keys are
+  unique (:func:`check_unique_keys`): a joint named like a virtual joint of the model (e.g.
+  ``base/rz``, ``j1/tx``) is refused, since every output (table columns, JSON, diagnostics)
+  is keyed by it;
 * unit: ``m`` for prismatic joints and translation axes t*, ``rad`` otherwise (a margin, an
   exact margin and a certified radius are lengths or angles in that unit);
 * ``affects_jacobian``: False for an element that provably cannot change the Jacobian of the
@@ -17,11 +20,14 @@ key, unit and whether it can change the Jacobian are decided here, once:
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 
+from singularity_monitor.errors import ModelError
+
 __all__ = ["BASE", "Element", "ElementKind", "METRE", "RADIAN", "VIRTUAL_AXES", "axis_unit",
-           "joint_unit", "split_virtual_key", "virtual_key"]
+           "check_unique_keys", "joint_unit", "split_virtual_key", "virtual_key"]
 
 #: Virtual-joint axes of an uncertainty chain (eq. 6), in the order of its six joints.
 VIRTUAL_AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
@@ -87,3 +93,20 @@ class Element:
     def is_translation(self) -> bool:
         """A length (prismatic joint or t* axis) rather than an angle."""
         return self.unit == METRE
+
+
+def check_unique_keys(elements: Sequence[Element]) -> None:
+    """ModelError (one line) when two elements share a key: a joint named like a virtual joint
+    of the model. Every output is keyed by element, so a shared key would give a table two
+    columns of one name (Parquet readers then fail) and the JSON one key twice."""
+    seen: dict[str, Element] = {}
+    for e in elements:
+        other = seen.setdefault(e.key, e)
+        if other is e:
+            continue
+        virtual = e if e.is_virtual else other
+        if virtual.is_virtual and not (e.is_virtual and other.is_virtual):
+            raise ModelError(f"joint name {e.key!r} is also the key of the virtual joint "
+                             f"{virtual.axis} at location {virtual.location!r}: rename the "
+                             f"joint, or leave {virtual.location!r} out of the locations")
+        raise ModelError(f"element key {e.key!r} appears twice")

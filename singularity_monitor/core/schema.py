@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from singularity_monitor.core.elements import Element
+from singularity_monitor.core.elements import Element, check_unique_keys
 from singularity_monitor.errors import ModelError
 
 __all__ = ["FIELDS", "Column", "OutputField", "Raw", "Scope", "columns", "element_fields",
@@ -229,13 +229,33 @@ def columns(elements: Sequence[Element], fields: Sequence[OutputField] = FIELDS)
     """The per-tick table's columns: tick fields, then for the joints and then the virtual
     joints, every element field for every element of the group (``dlambda/<j>`` ...,
     ``margin/<j>`` ..., ``dlambda/<after>/<axis>`` ...)."""
+    check_unique_keys(elements)
+    _check_status_keys(elements, fields)
     out = [Column(f.name, f) for f in tick_fields(fields)]
     groups = ([k for k, e in enumerate(elements) if not e.is_virtual],
               [k for k, e in enumerate(elements) if e.is_virtual])
     for group in groups:
         for f in element_fields(fields):
             out += [Column(f.column(elements[k]), f, elements[k], k) for k in group]
+    # unique by construction: field names have no '/', so 'field/key' is unique with the keys
     return out
+
+
+def _check_status_keys(elements: Sequence[Element], fields: Sequence[OutputField]) -> None:
+    """ModelError when a joint name makes one diagnostics key twice (a joint named
+    ``lambda_min``, or ``dlambda/j2``: the margin key of that joint is the dlambda key of
+    ``j2``); the monitor's statuses are keyed by these, one value per key."""
+    seen: dict[str, str] = {}
+    for f in fields:
+        if f.status_key is None:
+            continue
+        for e in (None,) if f.scope is Scope.TICK else elements:
+            key = f.status_key if e is None else f.key(e)
+            what = f.name if e is None else f"{f.name} of {e.key!r}"
+            first = seen.setdefault(key, what)
+            if first != what:
+                raise ModelError(f"the diagnostics key {key!r} would hold both {first} and "
+                                 f"{what}: rename the joint")
 
 
 def table(cols: Sequence[Column], values: dict[str, np.ndarray]) -> np.ndarray:

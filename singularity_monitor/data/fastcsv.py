@@ -8,18 +8,21 @@ Floats are written with 10 significant digits, the shortest of positional or sci
 ``float()`` reads every value back within 5e-10 relative.
 
 The kernel releases the GIL: :class:`CsvWriter` formats and writes in a background thread
-while the caller goes on decoding and computing.
+while the caller goes on decoding and computing. The header holds joint names, which may hold
+``,``, ``"`` or a newline: it is quoted per RFC 4180 (:func:`header_line`; Python's ``csv``
+module reads it back); the numeric rows never need quoting.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numba as nb
 import numpy as np
 
 from singularity_monitor.data.background import BackgroundWriter
 
-__all__ = ["CsvWriter", "format_rows", "write_rows", "SIGNIFICANT_DIGITS"]
+__all__ = ["CsvWriter", "format_rows", "header_line", "write_rows", "SIGNIFICANT_DIGITS"]
 
 SIGNIFICANT_DIGITS = 10
 _INT_WIDTH = 21   # '-' + 19 digits + ','
@@ -246,14 +249,28 @@ def write_rows(fh, ints: np.ndarray, floats: np.ndarray, buf: np.ndarray | None 
     return buf
 
 
+def header_line(names: Sequence[str]) -> str:
+    """The header line of ``names``, each quoted per RFC 4180 (2.6, 2.7) when it holds a
+    ``,``, a ``"``, CR or LF, with the rows' line ending. Written out, not with ``csv.writer``:
+    its minimal quoting leaves a bare CR unquoted when the line ending is LF."""
+    def field(name: str) -> str:
+        if any(c in name for c in ',"\r\n'):
+            return '"' + name.replace('"', '""') + '"'
+        return name
+
+    return ",".join(field(n) for n in names) + "\n"
+
+
 class CsvWriter:
     """Writes blocks of rows to a binary file from a background thread (bounded queue of 2
     blocks, so memory stays flat). ``close()`` waits and re-raises a write error (OSError)."""
 
-    def __init__(self, fh, header: str):
+    def __init__(self, fh, header: Sequence[str]):
+        if isinstance(header, str):  # a pre-joined header cannot be quoted any more
+            raise TypeError("CsvWriter takes the column names, not a joined header")
         self._fh = fh
         self._buf = None
-        fh.write((header + "\n").encode())
+        fh.write(header_line(header).encode())
         self._bg = BackgroundWriter(self._write_block, "csv_writer")
 
     def _write_block(self, item: tuple[np.ndarray, np.ndarray]) -> None:

@@ -57,7 +57,7 @@ class TableSink:
 
                 self.tmp = self.path.with_name(self.path.name + ".part")
                 self._fh = open(self.tmp, "wb")
-                self._writer = CsvWriter(self._fh, ",".join(table.header(model)))
+                self._writer = CsvWriter(self._fh, table.header(model))  # quoted there
             else:
                 from singularity_monitor.data.parquet import ParquetWriter
 
