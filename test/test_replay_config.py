@@ -1,6 +1,8 @@
 """A bag's recorded monitor configuration (``~/config``) is untrusted input: a value of the
-wrong type or range is ignored with a note (the default decides), never a traceback; a
-message that is not a std_msgs/String is one line naming the config topic. Real MCAP bags
+wrong type or range is ignored with a note (the default decides), never a traceback, except a
+stated uncertainty: the box is a claim about it, so a bad one is refused in one line (exit 2)
+unless the command line gives the value (issue 16); a message that is not a std_msgs/String is
+one line naming the config topic. Real MCAP bags
 written with the package's writer and CDR encoder; replay runs in-process through
 commands.main; the expected values are the documented defaults, written out."""
 from __future__ import annotations
@@ -54,7 +56,10 @@ HOSTILE = {"lambda_0": "x", "translation_uncertainty": [1], "locations": 5, "row
            "rotation_uncertainty": True, "translation_range": float("inf"), "base_link": 7}
 
 
-@pytest.mark.parametrize("key", sorted(HOSTILE))
+UNCERTAINTIES = ("joint_uncertainty", "translation_uncertainty", "rotation_uncertainty")
+
+
+@pytest.mark.parametrize("key", sorted(set(HOSTILE) - set(UNCERTAINTIES)))
 def test_a_recorded_value_of_the_wrong_type_is_ignored_with_a_note(tmp_path, capsys, key):
     # Before: "lambda_0": "x" -> ValueError traceback; "translation_uncertainty": [1] or
     # "locations": 5 -> TypeError traceback; "rows": {} -> TypeError (unhashable).
@@ -71,6 +76,35 @@ def test_a_recorded_value_of_the_wrong_type_is_ignored_with_a_note(tmp_path, cap
     assert s["length_scale"] == 1.0 and s["base_link"] == "torso_lift_link"
     assert s["uncertainty"] == {"joint": None, "translation": None, "rotation": None}
     assert s["ticks"] == 60
+
+
+@pytest.mark.parametrize("key", UNCERTAINTIES)
+@pytest.mark.parametrize("bad", [-0.1, "nan", "garbage", [0.1, "a"], True])
+def test_a_recorded_uncertainty_not_understood_is_refused(tmp_path, capsys, key, bad):
+    """Before: replayed with the uncertainty set to 0, the box "certified" on every tick, only
+    a note in summary.json and exit 0. Now: exit 2, one line naming the option, no outputs."""
+    text = json.dumps({"singularity_monitor": 1, "robot": "pr2", key: bad,
+                       "translation_uncertainty" if key != "translation_uncertainty"
+                       else "rotation_uncertainty": 0.001})
+    bag = config_bag(tmp_path / "bag", text)
+    code, err = replay(capsys, bag, tmp_path / "o")
+    assert code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert f"the recorded {key} " in err and f"--{key.replace('_', '-')}" in err, err
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_a_bad_recorded_uncertainty_given_on_the_command_line_replays(tmp_path, capsys):
+    """The command line's value overrides the recorded one: the run is the user's box."""
+    from singularity_monitor.commands.main import main
+
+    text = json.dumps({"singularity_monitor": 1, "robot": "pr2", "translation_uncertainty": -0.1})
+    bag = config_bag(tmp_path / "bag", text)
+    code = main(["replay", str(bag), "--out", str(tmp_path / "o"), "--no-plots",
+                 "--translation-uncertainty", "0.002"])
+    assert code == 0, capsys.readouterr().err
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["uncertainty"]["translation"] == 0.002
+    assert any("the recorded translation_uncertainty -0.1 " in n for n in s["notes"])
 
 
 def test_good_recorded_values_next_to_bad_ones_are_used(tmp_path, capsys):

@@ -58,13 +58,19 @@ def build_model(args: argparse.Namespace, urdf_text: str | None = None,
     Every setting the command line leaves open comes from ``recorded`` (the monitor's
     configuration recorded in a bag, when there is one), else from :data:`DEFAULTS`.
     ``exact``: compute exact margins every tick (default: the ``--exact`` option, if any)."""
+    from singularity_monitor.data import run_config
+
     recorded = recorded or {}
 
     def setting(name: str, option: str | None = None):
         given = getattr(args, option or name, None)
         if given is not None:
             return given
-        return recorded.get(name, DEFAULTS.get(name))
+        value = recorded.get(name, DEFAULTS.get(name))
+        if isinstance(value, run_config.NotUnderstood):  # no certificate for an unknown box
+            raise UsageError(f"{value}: the uncertainty box would not be the monitor's; pass "
+                             f"--{(option or name).replace('_', '-')} to replay with a value")
+        return value
 
     from singularity_monitor import resources
     from singularity_monitor.core.certified import Uncertainty

@@ -5,17 +5,26 @@ The monitor publishes it latched on ``~/config`` (std_msgs/String, transient_loc
 its model changes; a recorder (the tracer's, ``record``, ``ros2 bag record``) keeps it; replay
 and validate read it back with :func:`parse` and use it for every setting the command line
 leaves open. The document is JSON with a ``singularity_monitor`` key (the format version).
+
+A recorded value of the wrong type or range is not used. For most keys the command line or the
+default then decides, with a note. The stated uncertainties are different: the certified box
+is a claim about them, and a default of 0 would certify a box that is not the one the monitor
+was given (issue 16: a recorded -0.1 replayed as 0, "certified" on every tick). A bad recorded
+uncertainty is kept as :class:`NotUnderstood`, and a replay that would use it is refused
+(exit 2, one line naming the option that overrides it).
 """
 from __future__ import annotations
 
 import json
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from singularity_monitor.core.kinematics import REFERENCES, ROWS
 
-__all__ = ["CHECKS", "FORMAT", "KEYS", "document", "parse", "parse_checked", "settings"]
+__all__ = ["CHECKS", "FORMAT", "KEYS", "NotUnderstood", "UNCERTAINTY_KEYS", "document", "parse",
+           "parse_checked", "settings"]
 
 FORMAT = 1
 #: the settings a document carries (besides robot and format)
@@ -23,6 +32,21 @@ FORMAT = 1
 KEYS = ("base_link", "tip_link", "lambda_0", "reference", "rows", "locations", "length_scale",
         "joint_uncertainty", "translation_uncertainty", "rotation_uncertainty",
         "translation_range")
+#: the keys the certified box is a claim about: a bad value of one is never replaced by a default
+UNCERTAINTY_KEYS = ("joint_uncertainty", "translation_uncertainty", "rotation_uncertainty")
+
+
+@dataclass(frozen=True)
+class NotUnderstood:
+    """A recorded uncertainty that is not a valid value: the place of the value in a parsed
+    document, so that using it is refused while a command-line value still overrides it."""
+
+    key: str
+    shown: str  # the recorded value as JSON, cut to 40 characters
+    what: str   # what it should have been
+
+    def __str__(self) -> str:
+        return f"the recorded {self.key} {self.shown} is not {self.what}"
 
 
 def document(robot: str, settings: dict[str, Any], fields: list[str]) -> str:
@@ -105,7 +129,8 @@ def parse(text: str) -> dict[str, Any] | None:
 def parse_checked(text: str) -> tuple[dict[str, Any] | None, list[str]]:
     """(:func:`parse`'s result, one-line remarks on what was left out). A bag is untrusted
     input: a value of the wrong type or range (:data:`CHECKS`) is left out, so the command
-    line or the default decides that setting, and the remark says which and why."""
+    line or the default decides that setting, and the remark says which and why; a bad
+    uncertainty is a :class:`NotUnderstood` in the result (refused where it would be used)."""
     try:
         doc = json.loads(text)
     except (ValueError, TypeError, RecursionError):
@@ -129,4 +154,6 @@ def parse_checked(text: str) -> tuple[dict[str, Any] | None, list[str]]:
             shown = json.dumps(doc[key])
             shown = shown if len(shown) <= 40 else shown[:37] + "..."
             ignored.append(f"the recorded {key} {shown} is not {what}: ignored")
+            if key in UNCERTAINTY_KEYS:  # never a default in its place (module docstring)
+                out[key] = NotUnderstood(key, shown, what)
     return out, ignored
