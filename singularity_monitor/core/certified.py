@@ -127,7 +127,14 @@ class Uncertainty:
     joint: rad (m for prismatic joints); one value for every joint or one per joint (base to
     tip). translation: m, every t* virtual joint; rotation: rad, every r* virtual joint.
     translation_range: m, the exact-margin search range of translations and prismatic joints.
+
+    Each uncertainty is at most MAX (1e6 rad or m, the monitor's parameter range for them;
+    issue 16: 1e308 overflowed the box's w^T N w to inf and made the witness kernel fail with a
+    SystemError). Far beyond any real error; up to it the box's sums stay finite.
     """
+
+    #: largest stated uncertainty, rad or m (= the monitor parameters' declared upper bound)
+    MAX = 1e6
 
     joint: float | tuple[float, ...] = 0.0
     translation: float = 0.0
@@ -135,13 +142,19 @@ class Uncertainty:
     translation_range: float = 1.0
 
     def __post_init__(self) -> None:
+        def bounded(value: Any, what: str, unit: str) -> float:
+            v = _nonneg(value, what)
+            if v > self.MAX:
+                raise ModelError(f"{what} {value!r} is over the limit of {self.MAX:g} {unit}")
+            return v
+
         if isinstance(self.joint, (list, tuple, np.ndarray)):
-            object.__setattr__(self, "joint", tuple(_nonneg(v, "joint uncertainty")
+            object.__setattr__(self, "joint", tuple(bounded(v, "joint uncertainty", "rad or m")
                                                     for v in self.joint))
         else:
-            _nonneg(self.joint, "joint uncertainty")
-        _nonneg(self.translation, "translation uncertainty")
-        _nonneg(self.rotation, "rotation uncertainty")
+            bounded(self.joint, "joint uncertainty", "rad or m")
+        bounded(self.translation, "translation uncertainty", "m")
+        bounded(self.rotation, "rotation uncertainty", "rad")
         if _nonneg(self.translation_range, "translation_range") <= 0:
             raise ModelError("translation_range must be > 0")
 
