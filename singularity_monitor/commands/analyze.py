@@ -28,8 +28,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _positions(text: str, n: int, names: list[str]) -> list[float]:
+    from singularity_monitor.core.urdf import parse_number  # the URDF's number rule
+
+    items = [v for v in text.replace(" ", "").split(",") if v != ""]
+    if any(v.lower().lstrip("+-") in ("inf", "infinity", "nan") for v in items):
+        raise UsageError("--positions: values must be finite (no nan or inf)")
     try:
-        values = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+        values = [parse_number(v) for v in items]
     except ValueError:
         raise UsageError(f"--positions: {text!r} is not a comma-separated list of "
                          "numbers") from None

@@ -3,24 +3,38 @@ usage error (exit 2), naming what was wrong."""
 from __future__ import annotations
 
 import argparse
-import math
+import re
 
-__all__ = ["nonneg_float", "nonneg_floats", "positive_float", "positive_int"]
+__all__ = ["finite_float", "nonneg_float", "nonneg_floats", "number", "positive_float",
+           "positive_int"]
 
 
-def _number(text: str) -> float:
+def number(text: str) -> float:
+    """A finite number in the URDF's syntax (:func:`~singularity_monitor.core.urdf.
+    parse_number`: ``1.5``, ``-2e-3``; not ``1_0``, ``١٠``, ``0x10`` or ``nan``), surrounding
+    spaces allowed."""
+    from singularity_monitor.core.urdf import parse_number
+
+    stripped = text.strip()
     try:
-        value = float(text)
+        return parse_number(stripped)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
+        pass
+    if stripped.lower().lstrip("+-") in ("inf", "infinity", "nan"):
         raise argparse.ArgumentTypeError(f"{text!r} must be finite")
-    return value
+    raise argparse.ArgumentTypeError(f"{text!r} is not a number (a decimal such as 1.5 or "
+                                     "-2e-3)")
+
+
+
+def finite_float(text: str) -> float:
+    """Any finite number."""
+    return number(text)
 
 
 def nonneg_float(text: str) -> float:
     """A finite number >= 0."""
-    value = _number(text)
+    value = number(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"{text!r} must be a finite number >= 0")
     return value
@@ -28,7 +42,7 @@ def nonneg_float(text: str) -> float:
 
 def positive_float(text: str) -> float:
     """A finite number > 0."""
-    value = _number(text)
+    value = number(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
     return value
@@ -36,10 +50,10 @@ def positive_float(text: str) -> float:
 
 def positive_int(text: str) -> int:
     """An integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    stripped = text.strip()
+    if not re.fullmatch(r"[+]?[0-9]+", stripped):  # ASCII digits, no '_' (int() takes both)
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer")
+    value = int(stripped)
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
     return value

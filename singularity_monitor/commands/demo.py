@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from singularity_monitor.commands.argtypes import finite_float
 from singularity_monitor.errors import UsageError
 
 
@@ -27,9 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--base", metavar="LINK", help="chain base link (with --urdf)")
     parser.add_argument("--tip", metavar="LINK", help="chain tip link (with --urdf)")
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--duration", type=float, metavar="S", default=None,
+    group.add_argument("--duration", type=finite_float, metavar="S", default=None,
                        help="simulated seconds to run (default: one period of the curve)")
-    group.add_argument("--period-fraction", type=float, metavar="F", default=1.0,
+    group.add_argument("--period-fraction", type=finite_float, metavar="F", default=1.0,
                        help="run this fraction of the curve's period (default 1)")
 
 

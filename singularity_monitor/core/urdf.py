@@ -16,7 +16,8 @@ outside it is a broken or hostile URDF, and would give a wrong margin or no marg
   0 <= velocity <= MAX_VELOCITY (1e6 rad/s or m/s).
 
 Numbers are decimal literals as urdfdom reads them (``1.5``, ``-2e-3``); ``nan``, ``inf``,
-hexadecimal and ``1_000`` are refused. A file is read only if it is a regular file of at most
+hexadecimal, ``1_000`` and non-ASCII digits (``١٠``) are refused (:func:`parse_number`).
+A file is read only if it is a regular file of at most
 MAX_URDF_BYTES (:func:`~singularity_monitor.core.files.read_regular_file`).
 """
 from __future__ import annotations
@@ -47,7 +48,9 @@ MAX_ANGLE_RAD = 100.0
 MAX_LIMIT = 1e16
 #: Largest joint velocity limit (rad/s or m/s).
 MAX_VELOCITY = 1e6
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+#: a decimal literal as urdfdom reads one (C locale): ASCII digits only (``\d`` would take
+#: Arabic-Indic and other Unicode digits, which Python's float() reads and urdfdom refuses)
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 
 _MOVING = ("revolute", "continuous", "prismatic")
 _REFUSED = ("floating", "planar")
@@ -114,11 +117,14 @@ def _parse_xml(text: str | bytes) -> ET.Element:
     return builder.close()
 
 
-def _number(text: str) -> float:
-    """A decimal literal (urdfdom's syntax) as a float; ValueError for anything else."""
+def parse_number(text: str) -> float:
+    """A decimal literal (urdfdom's syntax) as a float; ValueError for anything else. The one
+    number rule of the package: URDF values and command-line numbers
+    (:mod:`singularity_monitor.commands.argtypes`) follow it."""
     if not _NUMBER.fullmatch(text):
         raise ValueError(text)
     return float(text)
+
 
 
 def _floats(text: str | None, count: int, what: str, default: tuple[float, ...],
@@ -126,7 +132,7 @@ def _floats(text: str | None, count: int, what: str, default: tuple[float, ...],
     if text is None:
         return np.array(default, dtype=float)
     try:
-        values = [_number(v) for v in text.split()]
+        values = [parse_number(v) for v in text.split()]
     except ValueError:
         raise UrdfError(f"{what}: {text[:80]!r} is not {count} finite numbers") from None
     if len(values) != count or not all(math.isfinite(v) for v in values):
@@ -144,7 +150,7 @@ def _attr_float(elem: ET.Element | None, key: str, default: float, what: str,
         return default
     text = raw.strip()
     try:
-        value = _number(text)
+        value = parse_number(text)
     except ValueError:
         raise UrdfError(f"{what}: {key}={text[:80]!r} is not a number (a finite decimal)") \
             from None
@@ -296,4 +302,4 @@ def _extract_chain(robot: Robot, base_link: str, tip_link: str) -> Chain:
 
 
 __all__ = ["MAX_ANGLE_RAD", "MAX_LENGTH_M", "MAX_LIMIT", "MAX_URDF_BYTES", "MAX_VELOCITY", "Robot",
-           "UrdfError", "load_urdf", "parse_urdf", "unit_axis"]
+           "UrdfError", "load_urdf", "parse_number", "parse_urdf", "unit_axis"]
