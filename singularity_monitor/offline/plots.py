@@ -100,7 +100,7 @@ def wrap_name(name: str, width: int = 26) -> str:
     if len(name) <= width:
         return text(name)
     lines, line = [], ""
-    for part in _parts(name):
+    for part in _parts(name, width):
         if line and len(line) + len(part) > width:
             lines.append(line)
             line = ""
@@ -109,14 +109,34 @@ def wrap_name(name: str, width: int = 26) -> str:
     return text("\n".join(lines))
 
 
-def _parts(name: str) -> list[str]:
+def _parts(name: str, width: int = 26) -> list[str]:
     out, cur = [], ""
     for ch in name:
         cur += ch
-        if ch in "_/":
+        if ch in "_/" or len(cur) >= width:  # a long run without '_' or '/' is cut too
             out.append(cur)
             cur = ""
     return out + ([cur] if cur else [])
+
+
+def short_name(name: str, width: int = 60) -> str:
+    """``name`` cut to ``width`` characters with an ellipsis (a title's one-line mention)."""
+    return text(name if len(name) <= width else name[:width - 1] + "…")
+
+
+def plot_file_name(prefix: str, name: str) -> str:
+    """``<prefix>_<name>.png`` for a name from the bag: unchanged for a plain name
+    (letters, digits, ``._-``, up to 80 characters); otherwise those characters (others as
+    ``_``, cut to 80) plus a hash of the whole name, so two names never share a file and no
+    name makes a path component over the file system's 255 bytes (issue 16)."""
+    import hashlib
+    import re
+
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", name)[:80]
+    if safe == name:
+        return f"{prefix}_{name}.png"
+    digest = hashlib.sha1(name.encode("utf-8", "surrogatepass")).hexdigest()[:10]
+    return f"{prefix}_{safe}-{digest}.png"
 
 
 def joint_color(index: int) -> str:
@@ -400,9 +420,9 @@ def _geometry_plot(plt, out_dir: Path, model, loc: str, idx: list[int], t, dl, m
     lax = fig.add_subplot(gs[:, 2])
     lax.axis("off")
     lax.legend(handles=handles, loc="upper left", fontsize=9, frameon=False)
-    fig.suptitle(f"Geometry error after {text(loc)}: uncertainty chain of six virtual joints "
-                 f"(eq. 6), first-order estimates{stride}", fontsize=11)
-    return _save(fig, out_dir / f"geometry_{loc.replace('/', '_')}.png")
+    fig.suptitle(f"Geometry error after {short_name(loc)}: uncertainty chain of six virtual "
+                 f"joints (eq. 6), first-order estimates{stride}", fontsize=11)
+    return _save(fig, out_dir / plot_file_name("geometry", loc))
 
 
 def offset_plot(path: Path, t: np.ndarray, nominal: np.ndarray,
