@@ -32,4 +32,10 @@ def _version() -> str:
         return match.group(1) if match else "unknown"
 
 
-__version__ = _version()
+def __getattr__(name: str) -> str:
+    """``__version__``, read when first asked for (PEP 562): importlib.metadata costs ~0.2 s,
+    which every command paid before its Ctrl-C handling was in place (issue 16)."""
+    if name == "__version__":
+        value = globals()["__version__"] = _version()
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,6 +1,10 @@
 """python -m singularity_monitor <command> ..."""
 import sys
 
-from singularity_monitor.commands.main import main
+try:  # a Ctrl-C while the package imports is exit 130 too, not a traceback
+    from singularity_monitor.commands.main import main
 
-sys.exit(main())
+    code = main()
+except KeyboardInterrupt:
+    code = 130
+sys.exit(code)

@@ -94,8 +94,22 @@ def invoked_as(argv0: str) -> str:
     return name
 
 
+#: exit status after the reader of stdout left (``analyze | head -1``): 128 + SIGPIPE, what
+#: the shell reports for a Unix tool that SIGPIPE stopped; nothing is printed
+EXIT_BROKEN_PIPE = 128 + 13
+
+
 def main(argv: Sequence[str] | None = None, *, prog: str = MODULE_PROG,
          console: str | None = None) -> int:
+    """Run one command; its exit status. Never a traceback: a Ctrl-C before the command's own
+    handlers are installed (while the parser's modules import) is exit 130 too."""
+    try:
+        return _main(argv, prog, console)
+    except KeyboardInterrupt:
+        return 130
+
+
+def _main(argv: Sequence[str] | None, prog: str, console: str | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args: list[str] = []
     if "--ros-args" in argv:
@@ -114,17 +128,55 @@ def main(argv: Sequence[str] | None = None, *, prog: str = MODULE_PROG,
     # with a stop request (ros/spin.py: bag finalised, exit 0).
     interrupt.install()
     try:
-        return int(args._module.run(args) or 0)
+        code = int(args._module.run(args) or 0)
+        sys.stdout.flush()  # a full or closed stdout fails here, not at interpreter exit
+        return code
     except SingularityMonitorError as exc:  # every deliberate error: one line, exit 2
-        print(f"{args._parser.prog}: error: {one_line(exc)}", file=sys.stderr)
+        _error(args._parser.prog, one_line(exc))
         return 2
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:  # e.g. `analyze | head`: the reader left; say nothing more
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
+        _drop_stdout()
+        return EXIT_BROKEN_PIPE
+    except OSError as exc:  # stdout on a full device (`> /dev/full`), or another I/O error
+        if _stdout_fails():
+            _drop_stdout()
+        why = exc.strerror or one_line(exc)
+        _error(args._parser.prog, f"cannot write {exc.filename}: {why}" if exc.filename
+               else f"cannot write the output: {why}")
+        return 2
     finally:
         interrupt.restore()
+
+
+def _error(prog: str, why: str) -> None:
+    """The one error line on stderr (a closed stderr is not an error of its own)."""
+    try:
+        print(f"{prog}: error: {why}", file=sys.stderr)
+    except (OSError, ValueError):
+        pass
+
+
+def _stdout_fails() -> bool:
+    """Whether flushing what stdout still holds fails (then the interpreter's own flush at
+    exit would fail too)."""
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        return True
+    return False
+
+
+def _drop_stdout() -> None:
+    """Point fd 1 at /dev/null, so the interpreter's final flush of what stdout still holds
+    succeeds quietly (no "Exception ignored ... BrokenPipeError" and exit 120)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 def _bind_negative_values(argv: list[str], options: Sequence[str]) -> list[str]:
