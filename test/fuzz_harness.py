@@ -6,12 +6,14 @@ bench/fuzz.py (many more, with counts). Every case is deterministic given its se
 URDF cases (mutations of the PR2 arm and of example-robot-data arms, :func:`urdf_cases`):
 hostile numbers put in an origin, axis or limit (1e308, nan, inf, 1e-320, "1_0", "0x10", the
 range bounds and just beyond them), structural edits (an element removed, a joint type
-changed, parent and child swapped, a joint duplicated), byte flips and truncations.
-Promise (:func:`check_urdf`): ``load_urdf(text).chain(base, tip)`` returns a chain or raises
-UrdfError with one line, never anything else; an accepted chain has finite twists and frames
-and unit axes; its margins are a result with finite lambda_min or a KinematicsError; and, for
-number mutations Pinocchio also accepts, lambda_min equals Pinocchio's (independent URDF
-parser and kinematics).
+changed, parent and child swapped, a joint duplicated), byte flips and truncations, a joint
+replaced by a run of 20-400 joints, a joint renamed like another element's key (``base/rz``).
+Promise (:func:`check_urdf`): ``load_urdf(text).chain(base, tip)`` returns a chain of at most
+MAX_CHAIN_JOINTS joints or raises UrdfError/ModelError with one line, never anything else; the
+model's element keys and columns are unique or the model is refused with one line; an
+accepted chain has finite twists and frames and unit axes; its margins are a result with
+finite lambda_min or a KinematicsError; and, for number mutations Pinocchio also accepts,
+lambda_min equals Pinocchio's (independent URDF parser and kinematics).
 
 Bag cases (mutations of a recorded MCAP file, :func:`bag_cases`): truncation at and around
 every chunk boundary, bit flips anywhere, the opcode byte and the length field of every
@@ -174,8 +176,45 @@ def _bytes(text: str, rng: random.Random) -> str:
     return data.decode("utf-8", "replace")
 
 
+def _long_chain(text: str, rng: random.Random) -> str:
+    """A joint of the file replaced by a run of 20-400 revolute joints in series (issue 16:
+    300 joints between base and tip took the live monitor down)."""
+    joints = [m for m in re.finditer(r"<joint\b.*?</joint>", text, flags=re.S)
+              if re.search(r'type="(revolute|continuous|prismatic)"', m.group(0))]
+    if not joints:
+        return text
+    j = rng.choice(joints)
+    child = re.search(r'<child link="([^"]*)"', j.group(0))
+    if child is None:
+        return text
+    count = rng.choice([20, 99, 100, 101, 150, 400])
+    tag = f"fz{rng.randrange(10**6)}"
+    links = [f"{tag}_l{k}" for k in range(count - 1)]
+    first = j.group(0).replace(f'<child link="{child.group(1)}"', f'<child link="{links[0]}"')
+    parents, children = links, links[1:] + [child.group(1)]
+    run = "".join(f'<link name="{ln}"/>' for ln in links) + "".join(
+        f'<joint name="{tag}_j{k}" type="revolute"><parent link="{a}"/><child link="{b}"/>'
+        f'<origin xyz="0 0 0.01"/><axis xyz="0 {k % 2} {(k + 1) % 2}"/>'
+        '<limit lower="-1" upper="1" velocity="1" effort="1"/></joint>'
+        for k, (a, b) in enumerate(zip(parents, children)))
+    return text[:j.start()] + first + run + text[j.end():]
+
+
+def _colliding_name(text: str, rng: random.Random) -> str:
+    """A joint renamed like another element's key or a diagnostics key: ``base/rz``,
+    ``<another joint>/tx``, ``lambda_min``, ``dlambda/<another joint>``."""
+    names = re.findall(r'<joint\s+name="([^"]*)"', text)
+    if len(names) < 2:
+        return text
+    victim, other = rng.sample(names, 2)
+    new = rng.choice(["base/rz", f"{other}/tx", f"{other}/rz", "lambda_min",
+                      f"dlambda/{other}", "certified_scale"])
+    return text.replace(f'<joint name="{victim}"', f'<joint name="{new}"', 1)
+
+
 MUTATORS = (("number", _numbers, True), ("in_range", _in_range_numbers, True),
-            ("axis", _axis, True), ("structure", _structure, False), ("bytes", _bytes, False))
+            ("axis", _axis, True), ("structure", _structure, False), ("bytes", _bytes, False),
+            ("long_chain", _long_chain, False), ("name", _colliding_name, False))
 
 
 def urdf_cases(bases: list[tuple[str, str, str, str]], count: int, seed: int) -> Iterator[UrdfCase]:
@@ -192,14 +231,15 @@ def urdf_cases(bases: list[tuple[str, str, str, str]], count: int, seed: int) ->
 
 def check_urdf(case: UrdfCase, tally: Tally, rng: np.random.Generator,
                pinocchio: bool = False) -> None:
+    from singularity_monitor.core.chain import MAX_CHAIN_JOINTS
     from singularity_monitor.core.margins import MarginModel
     from singularity_monitor.core.urdf import load_urdf
-    from singularity_monitor.errors import KinematicsError, UrdfError
+    from singularity_monitor.errors import KinematicsError, ModelError, UrdfError
 
     kind = case.name.split("/")[1].split("#")[0]
     try:
         chain = load_urdf(case.text).chain(case.base, case.tip)
-    except UrdfError as exc:
+    except (UrdfError, ModelError) as exc:  # ModelError: a chain over the joint limit
         msg = str(exc)
         if not msg or "\n" in msg:
             tally.violate(case.name, f"UrdfError message is not one line: {msg!r}")
@@ -209,6 +249,8 @@ def check_urdf(case: UrdfCase, tally: Tally, rng: np.random.Generator,
         tally.violate(case.name, f"{type(exc).__name__} escaped the loader: {exc}")
         tally.count(f"urdf/{kind}", "crashed")
         return
+    if chain.n > MAX_CHAIN_JOINTS:
+        tally.violate(case.name, f"accepted a chain of {chain.n} joints")
     if not (np.isfinite(chain.twists).all() and np.isfinite(chain.frames).all()):
         tally.violate(case.name, "accepted chain with non-finite twists or frames")
     omega = chain.twists[:, 3:]
@@ -221,7 +263,21 @@ def check_urdf(case: UrdfCase, tally: Tally, rng: np.random.Generator,
     a, b = np.clip(lo, -1e3, 1e3), np.clip(hi, -1e3, 1e3)
     q = rng.uniform(np.minimum(a, b), np.maximum(a, b))
     try:
-        res = MarginModel(chain).evaluate(q)
+        model = MarginModel(chain)
+    except ModelError as exc:  # e.g. a joint named like a virtual joint: one line
+        if not str(exc) or "\n" in str(exc):
+            tally.violate(case.name, f"ModelError message is not one line: {exc}")
+        tally.count(f"urdf/{kind}", "model refused")
+        return
+    except Exception as exc:  # noqa: BLE001
+        tally.violate(case.name, f"{type(exc).__name__} from the model: {exc}")
+        return
+    names = [c.name for c in model.columns]
+    keys = [e.key for e in model.elements]
+    if len(set(names)) != len(names) or len(set(keys)) != len(keys):
+        tally.violate(case.name, "an output column or element key appears twice")
+    try:
+        res = model.evaluate(q)
     except KinematicsError:
         tally.count(f"urdf/{kind}", "accepted, kernel refused")
         return
