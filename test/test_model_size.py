@@ -197,3 +197,33 @@ def test_the_live_monitor_keeps_serving_after_a_long_chain() -> None:
         assert state.model is model
         assert state.on_joint_state([f"j{i}" for i in range(1, 8)], [0.1] * 7, now=0.0) \
             is not None
+
+
+@pytest.mark.ros
+def test_the_monitor_node_keeps_serving_after_a_long_chain_on_the_topic(ros_context) -> None:
+    """The real node, its URDF from the latched topic: a 7-joint arm, then one 300-joint
+    robot_description. The node survives it, the inputs status names the limit, and the
+    7-joint model keeps ticking (before: a MemoryError out of the subscription callback)."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+    from test_monitor_node import Harness
+
+    h = Harness(ros_context, [Parameter("base_link", value="l0"),
+                              Parameter("tip_link", value="tip")])
+    try:
+        names = [f"j{i}" for i in range(1, 8)]
+        h.urdf.publish(String(data=serial_chain_urdf(7, tip="tip")))
+        h.wait(lambda: h.mon.state.model is not None, "the 7-joint model")
+        model = h.mon.state.model
+        first = h.tick(names, [0.1] * 7)
+        h.urdf.publish(String(data=serial_chain_urdf(300, tip="tip")))
+        st = h.diag_until(lambda s: "over the limit of 100" in s["inputs"].message,
+                          "the refusal on the inputs status", timeout=20.0)
+        assert st["inputs"].level == DiagnosticStatus.ERROR
+        assert "still serving" in st["inputs"].message
+        assert h.mon.state.model is model
+        again = h.tick(names, [0.1] * 7)
+        assert list(again.position) == list(first.position)
+    finally:
+        h.close()
