@@ -56,6 +56,7 @@ def test_the_largest_uncertainty_accepted_evaluates_without_warnings():
     ["analyze", "--positions", Q7],
     ["analyze", "--positions", Q7, "--json"],
     ["replay", "bags/reference", "--no-plots", "--out", "{tmp}/r"],
+    ["fleet", "bags/reference", "--workers", "1", "--out", "{tmp}/f"],
 ])
 def test_stdout_on_a_full_device_is_one_line(tmp_path, args):
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
@@ -80,6 +81,12 @@ def test_a_reader_that_leaves_is_a_quiet_exit():
     assert done.returncode == 141 and done.stderr == "", (done.returncode, done.stderr)
 
 
+def _sigint_default() -> None:
+    """In the child: SIGINT to its default (a test run in a background job inherits it
+    ignored, and Python then installs no handler of its own)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_sigint_before_the_handlers_is_exit_130_without_a_traceback():
     """SIGINT at several moments of the first second (imports, parser, model): never a
     traceback through the package; 130 once Python's handler is there (-SIGINT before it, as
@@ -90,7 +97,8 @@ def test_sigint_before_the_handlers_is_exit_130_without_a_traceback():
     for delay in (0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.45, 0.6, 0.8):
         proc = subprocess.Popen([sys.executable, "-m", "singularity_monitor", "analyze",
                                  "--positions", Q7], cwd=REPO, env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                preexec_fn=_sigint_default)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
