@@ -1,39 +1,37 @@
 """Output directories and files of the offline commands: written whole or not at all.
 
-Every file is written to ``<name>.part`` first and renamed into place, so a full disk or an
-interruption never leaves a partial file under the final name; failures raise ReplayError
-with one line.
+Every file is written to ``<name>.part`` first (created ``O_EXCL|O_NOFOLLOW``:
+:func:`~singularity_monitor.data.outdir.open_new`, so a planted link is never written
+through) and renamed into place, so a full disk or an interruption never leaves a partial file
+under the final name; failures raise ReplayError with one line. Where outputs may go and what
+may be deleted: :mod:`singularity_monitor.data.outdir`.
 """
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 
+from singularity_monitor.data.outdir import make_dir, open_new, write_bytes, write_marker
 from singularity_monitor.errors import ReplayError
 
 __all__ = ["TableSink", "prepare_out", "write_json"]
 
 
 def prepare_out(out_dir: Path) -> None:
-    """Create ``out_dir`` and check it can be written (ReplayError with one line)."""
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        probe = out_dir / ".write_test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise ReplayError(f"cannot write to output directory {out_dir}: "
-                          f"{exc.strerror or exc}") from None
+    """Create ``out_dir``, check it can be written and mark it as ours (ReplayError with one
+    line)."""
+    make_dir(out_dir)
+    write_marker(out_dir)
 
 
 def write_json(path: Path, data: dict) -> None:
-    """Write ``data`` as JSON atomically (``.part`` then rename)."""
+    """Write ``data`` as JSON atomically (``.part`` created ``O_EXCL|O_NOFOLLOW``, then
+    rename)."""
     try:
-        tmp = path.with_suffix(".json.part")
-        tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-        tmp.replace(path)
+        write_bytes(path, (json.dumps(data, indent=2, allow_nan=False) + "\n").encode())
     except OSError as exc:
         raise ReplayError(f"cannot write {path}: {exc.strerror or exc}") from None
 
@@ -56,12 +54,14 @@ class TableSink:
                 from singularity_monitor.data.fastcsv import CsvWriter
 
                 self.tmp = self.path.with_name(self.path.name + ".part")
-                self._fh = open(self.tmp, "wb")
+                self._fh = os.fdopen(open_new(self.tmp), "wb")
                 self._writer = CsvWriter(self._fh, ",".join(table.header(model)))
             else:
                 from singularity_monitor.data.parquet import ParquetWriter
 
                 self._fh = None
+                # a fresh regular file of ours at the .part name before pyarrow opens it
+                os.close(open_new(self.path.with_name(self.path.name + ".part")))
                 self._writer = ParquetWriter(self.path, table.column_specs(model), config)
                 self.tmp = self._writer.tmp
         except OSError as exc:

@@ -31,9 +31,10 @@ import numpy as np
 
 from singularity_monitor import interrupt
 from singularity_monitor.core.margins import BatchMargins, MarginModel
+from singularity_monitor.data.outdir import StagedDir
 from singularity_monitor.data.run_config import settings as run_config_settings
 from singularity_monitor.errors import ReplayError
-from singularity_monitor.offline.outputs import TableSink, prepare_out, write_json
+from singularity_monitor.offline.outputs import TableSink, write_json
 from singularity_monitor.offline.plots import stated_uncertainty
 from singularity_monitor.offline.series import Series
 from singularity_monitor.offline.source import (
@@ -156,9 +157,26 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
     on the margin plots and compared in the report.
 
     ``model_factory(urdf_text)`` builds the MarginModel: called with None when ``urdf_given``
-    (the caller has its own URDF), else with the recorded robot_description text."""
+    (the caller has its own URDF), else with the recorded robot_description text.
+
+    The outputs are built in a hidden sibling of ``out_dir`` and swapped into place at the end
+    (:class:`~singularity_monitor.data.outdir.StagedDir`): a stop (SIGINT, SIGTERM, even
+    SIGKILL) or a failure at any point leaves an earlier run's outputs whole, never this run's
+    table beside that run's summary; an existing ``out_dir`` that is not ours is refused."""
     bag, out_dir = Path(bag), Path(out_dir)
-    prepare_out(out_dir)
+    with StagedDir(out_dir) as stage:
+        result = _replay_into(bag, stage.path, model_factory, urdf_given, joint_states_topic,
+                              progress, plot_locations, plots, block, uncertainty,
+                              table_format)
+        stage.commit()
+    return ReplayResult(result.summary, out_dir, result.files)
+
+
+def _replay_into(bag: Path, out_dir: Path, model_factory: ModelFactory, urdf_given: bool,
+                 joint_states_topic: str | None, progress: bool,
+                 plot_locations: list[str] | None, plots: bool, block: int,
+                 uncertainty: dict | None, table_format: str) -> ReplayResult:
+    """:func:`replay` writing into the staging directory ``out_dir``."""
     if plot_locations:
         model_factory = _checking_plot_locations(model_factory, plot_locations)
     src = BagSource(bag, model_factory, urdf_given, joint_states_topic, block, progress)

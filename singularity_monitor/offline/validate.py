@@ -31,7 +31,8 @@ from singularity_monitor import interrupt
 from singularity_monitor.core.certified import OUTCOMES
 from singularity_monitor.core.elements import VIRTUAL_AXES
 from singularity_monitor.core.exact import RANGE_ROT, RANGE_TRANS, TOL, ExactSolver
-from singularity_monitor.offline.outputs import prepare_out, write_json
+from singularity_monitor.data.outdir import StagedDir
+from singularity_monitor.offline.outputs import write_json
 from singularity_monitor.offline.plots import stated_uncertainty
 from singularity_monitor.offline.progress import Progress
 from singularity_monitor.offline.replay import Trajectory
@@ -175,9 +176,22 @@ def validate(traj: Trajectory, out_dir, factors: Sequence[float] = FACTORS,
              uncertainty: dict | None = None) -> ValidateResult:
     """Run steps 1-3 on ``traj``; writes summary.json, plots and report.html into ``out_dir``
     (``progress``: a bar on stderr over the exact-margin steps; ``uncertainty``: as for
-    :func:`~singularity_monitor.offline.replay.replay`, compared in the report)."""
-    out_dir = Path(out_dir)
-    prepare_out(out_dir)
+    :func:`~singularity_monitor.offline.replay.replay`, compared in the report).
+
+    The outputs are built in a hidden sibling of ``out_dir`` and swapped into place at the end
+    (:class:`~singularity_monitor.data.outdir.StagedDir`): a stop or a failure at any point
+    leaves an earlier run's outputs whole; an existing ``out_dir`` that is not ours is refused."""
+    with StagedDir(out_dir) as stage:
+        result = _validate_into(traj, stage.path, factors, exact_steps, range_rot,
+                                range_trans, plots, progress, uncertainty)
+        stage.commit()
+    return result
+
+
+def _validate_into(traj: Trajectory, out_dir: Path, factors: Sequence[float],
+                   exact_steps: int, range_rot: float, range_trans: float, plots: bool,
+                   progress: bool, uncertainty: dict | None) -> ValidateResult:
+    """:func:`validate` writing into the staging directory ``out_dir``."""
     model = traj.model
     if uncertainty is None:
         uncertainty = stated_uncertainty(model)
