@@ -10,6 +10,13 @@ The **fingerprint** says whether a bag's bytes changed since its output was writ
 file of the bag, its name, size and modification time (or the store's ETag), and a hash of the
 file's last MiB, which holds an MCAP file's summary (the chunk index, with each chunk's offset
 and time span): a bag rewritten or appended to gets another fingerprint, without reading it all.
+A local bag directory is walked as replay reads it: a link to a file counts as that file, a
+link to a directory (``loop -> .``) is not descended into, so a bag replay reads is never a
+fleet error for its links.
+
+A remote bag's members are copied only to names inside the local copy
+(:func:`~singularity_monitor.data.outdir.inside`): a member named ``bag/../../x`` makes the bag
+an error row, never a file outside.
 """
 from __future__ import annotations
 
@@ -19,10 +26,12 @@ import hashlib
 import os
 import re
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+from singularity_monitor.data.outdir import OutputRefused, inside
 from singularity_monitor.errors import ReplayError
 
 __all__ = ["bag_id", "find_bags", "fingerprint", "is_local", "local_bag"]
@@ -90,6 +99,8 @@ def fingerprint(url: str) -> str:
         fs, path = _fs(url)
         if not fs.exists(path):
             raise ReplayError(f"{url}: no such bag (file or directory)")
+        if is_local(url) and os.path.isdir(path):
+            return _local_fingerprint(path)
         files = sorted(fs.find(path)) if fs.isdir(path) else [path]
         h = hashlib.sha256()
         for f in files:
@@ -109,6 +120,46 @@ def fingerprint(url: str) -> str:
                           ) from None
 
 
+def _local_fingerprint(path: str) -> str:
+    """The fingerprint of a local bag directory, walked without following links to
+    directories (a link to a file counts as the file; a broken link by its name)."""
+    h = hashlib.sha256()
+    entries = []
+    for top, dirs, names in os.walk(path, followlinks=False):
+        dirs.sort()
+        entries += [os.path.join(top, n) for n in names]
+        entries += [os.path.join(top, d) for d in dirs if os.path.islink(os.path.join(top, d))]
+    for f in sorted(entries):
+        rel = os.path.relpath(f, path)
+        try:
+            st = os.stat(f)
+        except OSError:  # a broken or looping link: replay does not read it either
+            h.update(f"{rel}\0link\0".encode())
+            continue
+        if not stat.S_ISREG(st.st_mode):  # a link to a directory: not descended into
+            h.update(f"{rel}\0not-a-file\0".encode())
+            continue
+        h.update(f"{rel}\0{st.st_size}\0{st.st_mtime}\0".encode())
+        if st.st_size:
+            with open(f, "rb") as fh:
+                fh.seek(max(0, st.st_size - TAIL_BYTES))
+                h.update(fh.read(TAIL_BYTES))
+    return h.hexdigest()
+
+
+def _member(url: str, root: str, member: str, local: Path) -> Path:
+    """Where the remote bag's file ``member`` is copied: inside ``local`` (ReplayError for a
+    member whose name would leave it)."""
+    prefix = root.rstrip("/") + "/"
+    if not member.startswith(prefix):
+        raise ReplayError(f"{url}: member {member[:200]!r} is not under the bag")
+    try:
+        return inside(local, member[len(prefix):])
+    except OutputRefused:
+        raise ReplayError(f"{url}: member {member[:200]!r} would be copied outside the bag's "
+                          "local copy: refused") from None
+
+
 @contextlib.contextmanager
 def local_bag(url: str) -> Iterator[Path]:
     """A local path of the bag: itself when local, else a temporary copy (removed after)."""
@@ -125,11 +176,13 @@ def local_bag(url: str) -> Iterator[Path]:
             if fs.isdir(path):
                 local.mkdir()
                 for f in fs.find(path):
-                    dest = local / os.path.relpath(f, path)
+                    dest = _member(url, path, f, local)
                     dest.parent.mkdir(parents=True, exist_ok=True)
                     fs.get_file(f, str(dest))
             else:
                 fs.get_file(path, str(local))
+        except ReplayError:
+            raise
         except Exception as exc:  # noqa: BLE001 - any filesystem's error: one line
             raise ReplayError(f"{url}: cannot copy: "
                               f"{str(exc).splitlines()[0] if str(exc) else exc}") from None

@@ -10,11 +10,15 @@ gets its error in its row. The client only gathers the small summary rows and wr
 ``fleet_summary.parquet``, ``fleet_summary.csv`` and ``fleet_report.html``.
 
 ``out`` must be visible at the same path to the client and every worker (one machine, or a
-shared filesystem): the workers write each bag's part files, summary and manifest there.
+shared filesystem): the workers write each bag's part files, summary and manifest there. The
+client holds an exclusive lock on ``out/.lock`` for the whole run
+(:class:`~singularity_monitor.data.outdir.OutputLock`): two runs into one ``out`` would delete
+each other's outputs, so the second is refused.
 """
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -22,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from singularity_monitor.data.outdir import OutputLock, open_new
 from singularity_monitor.errors import one_line
 from singularity_monitor.offline.fleet.bags import bag_id, find_bags
 from singularity_monitor.offline.fleet.merge import merge_histograms
@@ -74,7 +79,14 @@ def run_fleet(patterns: Sequence[str], out, options: FleetOptions, client,
     ``found``: ``patterns`` are already :func:`~.bags.find_bags`' bags (not globbed again)."""
     bags = list(patterns) if found else find_bags(patterns)
     layout = Layout(out)
-    prepare_out(layout.out)
+    prepare_out(layout.out)  # (marks it as ours)
+    with OutputLock(layout.out):  # a second run into the same --out: refused, one line
+        return _run_locked(bags, layout, options, client, progress)
+
+
+def _run_locked(bags: list[str], layout: Layout, options: FleetOptions, client,
+                progress: bool) -> FleetResult:
+    """:func:`run_fleet` once ``--out`` is locked."""
     dest = str(layout.out.resolve())
     plans = client.map(plan_bag, bags, out=dest, options=options, pure=False)
     _progress(plans, progress)
@@ -116,6 +128,9 @@ def run_fleet(patterns: Sequence[str], out, options: FleetOptions, client,
     result.histogram = merge_histograms(hists.values())
     result.files = write_summary(layout.out, ordered)
     counts = {s: result.count(s) for s in ("computed", "skipped", "failed")}
+    # the report's .part as a fresh file of ours (O_EXCL|O_NOFOLLOW): a link planted at that
+    # name is removed, never written through, when the report module opens it
+    os.close(open_new(layout.out / "fleet_report.html.part"))
     result.files.append(write_report(layout.out, ordered, result.histogram, counts,
                                      LAMBDA_BINS))
     return result

@@ -14,11 +14,13 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from singularity_monitor.core.schema import FIELDS, Scope
+from singularity_monitor.data.outdir import open_new
 from singularity_monitor.errors import ReplayError
 
 __all__ = ["columns", "error_row", "primary_field", "ranked", "summary_row", "write_summary"]
@@ -138,6 +140,7 @@ def write_summary(out: Path, rows: Sequence[dict[str, Any]]) -> list[str]:
         path = out / name
         tmp = path.with_name(name + ".part")
         try:
+            os.close(open_new(tmp))  # a fresh file of ours: a planted link is not written through
             write(tmp)
             tmp.replace(path)
         except OSError as exc:

@@ -19,16 +19,18 @@ Every deliberate error (a damaged or foreign bag, a robot without a chain...) be
 """
 from __future__ import annotations
 
-import shutil
+import contextlib
+import os
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from singularity_monitor.data.bag import clean_boundaries
+from singularity_monitor.data.outdir import make_dir, remove_tree
 from singularity_monitor.errors import ReplayError, SingularityMonitorError, one_line
 from singularity_monitor.offline.fleet.bags import bag_id, fingerprint, local_bag
 from singularity_monitor.offline.fleet.merge import merge_histograms, merge_passes
-from singularity_monitor.offline.fleet.resume import Layout, config_hash, read_current
+from singularity_monitor.offline.fleet.resume import Layout, config_hash, file_entry, read_current
 from singularity_monitor.offline.fleet.summary import error_row, summary_row
 from singularity_monitor.offline.outputs import write_json
 from singularity_monitor.offline.plots import stated_uncertainty
@@ -211,7 +213,7 @@ def run_range(plan: Plan, k: int, out: str, options: FleetOptions) -> RangeResul
 
     numba.set_num_threads(1)  # one worker process = one core; parallelism is across tasks
     layout = Layout(out)
-    part = layout.part(plan.bag_id, k)
+    part = f"margins/bag={plan.bag_id}/part-{k:05d}.parquet"  # checked below, in the try
     result = RangeResult(k)
     hists: list[np.ndarray] = []
 
@@ -221,7 +223,8 @@ def run_range(plan: Plan, k: int, out: str, options: FleetOptions) -> RangeResul
     extra = {"bag_id": plan.bag_id, "part": k, "bag": plan.url}
     bag = None
     try:
-        part.parent.mkdir(parents=True, exist_ok=True)
+        part = layout.part(plan.bag_id, k)  # (again: a link planted since is not followed)
+        make_dir(layout.out, part.parent.relative_to(layout.out))
         with local_bag(plan.url) as bag:
             if plan.ranges is None:
                 src = BagSource(bag, options.model_factory, options.urdf_given,
@@ -273,27 +276,44 @@ def finish_bag(plan: Plan, out: str, options: FleetOptions, *results: RangeResul
                             for p in parts]
         summary["fleet"] = {"bag_id": plan.bag_id, "ranges": len(results),
                             "fingerprint": plan.fingerprint}
-        for stale in layout.part_dir(plan.bag_id).glob("*"):
-            if stale.name not in parts:
-                stale.unlink(missing_ok=True)
-        layout.bag_dir(plan.bag_id).mkdir(parents=True, exist_ok=True)
-        write_json(layout.bag_dir(plan.bag_id) / "summary.json", summary)
+        part_dir = layout.part_dir(plan.bag_id)  # checked: not a link planted in --out
+        with os.scandir(part_dir) if os.path.isdir(part_dir) else contextlib.nullcontext(
+                []) as entries:
+            for stale in entries:  # (a name of the real directory: unlinked, not followed)
+                if stale.name not in parts:
+                    remove_tree(stale.path)
+        make_dir(layout.out, layout.bag_dir(plan.bag_id).relative_to(layout.out))
+        write_json(layout.summary(plan.bag_id), summary)
         row = summary_row(summary, plan.bag_id)
         hist = merge_histograms([r.hist for r in results])
         layout.write_manifest(plan.bag_id, {
             "bag": plan.url, "fingerprint": plan.fingerprint, "config": plan.config,
-            "parts": parts, "row": row,
+            "parts": [file_entry(layout.part(plan.bag_id, int(p[5:10]))) for p in parts],
+            "summary": file_entry(layout.summary(plan.bag_id)), "row": row,
             "lambda_histogram": hist.tolist() if hist is not None else None})
         return {"row": row, "hist": hist, "status": "computed"}
     except SingularityMonitorError as exc:
-        forget(layout, plan.bag_id)
+        try:
+            forget(layout, plan.bag_id)
+        except SingularityMonitorError:
+            pass  # a link planted in --out: left alone, the row says why
         return {"row": error_row(plan.url, plan.bag_id, one_line(exc)), "hist": None,
                 "status": "failed"}
+    except OSError as exc:
+        forget(layout, plan.bag_id)
+        return {"row": error_row(plan.url, plan.bag_id, f"cannot write the outputs: "
+                                 f"{exc.strerror or exc}"), "hist": None, "status": "failed"}
 
 
 def forget(layout: Layout, bid: str) -> None:
     """Remove whatever a bag's earlier runs left (its output no longer stands): the manifest
-    first, so an interruption part-way leaves nothing that reads as current."""
-    layout.manifest(bid).unlink(missing_ok=True)
-    shutil.rmtree(layout.part_dir(bid), ignore_errors=True)
-    shutil.rmtree(layout.bag_dir(bid), ignore_errors=True)
+    first, so an interruption part-way leaves nothing that reads as current. Every path is
+    checked first (:class:`~.resume.Layout`): a link planted in ``--out`` is refused
+    (OutputRefused), never followed, so nothing outside ``--out`` is deleted."""
+    paths = [layout.manifest(bid), layout.part_dir(bid), layout.bag_dir(bid)]
+    for path in paths:
+        try:
+            remove_tree(path)
+        except OSError as exc:
+            raise ReplayError(f"cannot remove the earlier output {path}: "
+                              f"{exc.strerror or exc}") from None
