@@ -20,7 +20,8 @@ from singularity_monitor.errors import UsageError
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", type=Path, default=None,
-                        help="bag directory to record (replaced; default bags/demo)")
+                        help="bag directory to record (default bags/demo); an existing one is "
+                        "replaced only if it is a bag this package wrote")
     parser.add_argument("--urdf", metavar="FILE", type=Path, default=None,
                         help="another arm's URDF (default: the package's PR2 left arm); the "
                         "curve then follows the arm's workspace (docs/tracer.md)")

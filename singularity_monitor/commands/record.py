@@ -34,7 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="topics to record (default: " + ", ".join(DEFAULT_TOPICS) + ")")
     parser.add_argument("-o", "--out", required=True, metavar="BAG",
                         help="bag directory to create (must not exist, unless --overwrite)")
-    parser.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing bag this package wrote (any other directory "
+                        "or file is refused, never deleted)")
     parser.add_argument("--duration", type=positive_float, default=None, metavar="S",
                         help="stop after S seconds (default: until SIGINT/SIGTERM)")
     parser.add_argument("--fsync", choices=("none", "chunk", "close"), default="close",
@@ -47,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.executors import SingleThreadedExecutor
 
     from singularity_monitor.data.bag import BagError, BagWriter
+    from singularity_monitor.data.outdir import OutputRefused, check_replaceable
     from singularity_monitor.ros import spin
     from singularity_monitor.ros.recorder import Recorder
 
@@ -54,6 +57,11 @@ def run(args: argparse.Namespace) -> int:
     node = recorder = None
     with spin.command_session("record", args.ros_args) as (context, stop):
         try:
+            if args.overwrite:  # only a bag we wrote is deleted (data.outdir)
+                try:
+                    check_replaceable(args.out, "--overwrite", bag=True)
+                except OutputRefused as exc:
+                    raise UsageError(str(exc)) from None
             try:
                 writer = BagWriter(args.out, overwrite=args.overwrite, fsync=args.fsync)
             except (BagError, OSError) as exc:

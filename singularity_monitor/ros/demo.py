@@ -99,14 +99,23 @@ def _spin_until(executor, condition, timeout: float) -> bool:
 def run_demo(out: Path = DEFAULT_OUT, duration: float | None = None,
              period_fraction: float = 1.0, ros_args: Sequence[str] = (),
              tracer_parameters: dict | None = None, stop=None) -> DemoResult:
-    """Run the demo and record ``out`` (replaced). ``duration`` (simulated s) overrides
-    ``period_fraction`` of the curve's period; ``tracer_parameters`` are tracer parameter
-    overrides (e.g. another arm's robot_description, base_link, tip_link). ``stop``: a
+    """Run the demo and record ``out`` (a bag this package wrote there is replaced).
+    ``duration`` (simulated s) overrides ``period_fraction`` of the curve's period;
+    ``tracer_parameters`` are tracer parameter overrides (e.g. another arm's
+    robot_description, base_link, tip_link). ``stop``: a
     :class:`~singularity_monitor.ros.spin.StopRequest`; once set, no further step is taken and
     the run ends as at its end (every published message recorded, the bag finalised).
-    ValueError on bad input."""
+    ValueError on bad input, and for an existing ``out`` that is not a bag this package wrote
+    (:func:`~singularity_monitor.data.outdir.check_replaceable`: nothing else is deleted)."""
     def stopped() -> bool:
         return stop is not None and stop.is_set()
+
+    from singularity_monitor.data.outdir import OutputRefused, check_replaceable
+
+    try:
+        check_replaceable(out, "--out", bag=True)  # before any node starts
+    except OutputRefused as exc:
+        raise ValueError(str(exc)) from None
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
