@@ -575,3 +575,132 @@ def small_bag(path: Path, messages: int = 300, chunk_size: int = 4096) -> None:
         w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
         for topic, _t, log, data in sorted(rd + js, key=lambda m: m[2]):
             w.write(topic, data, log)
+
+
+# ----------------------------------------------------------------------------------------------
+# fleet manifests (issue 16): what resume does with a bag's output that was tampered with
+
+#: values put in place of a manifest entry
+HOSTILE_VALUES = ["../../etc/passwd", "/etc/passwd", "part-00000.parquet/../../x", "", None,
+                  -1, 0, 1e308, 2 ** 70, [], {}, "x" * 100_000, True, "part-99999.parquet"]
+
+
+@dataclass
+class ManifestCase:
+    name: str
+    apply: Callable[[Path, Path, Path], None]  # (manifest, part dir, bag dir)
+
+
+def _json_paths(value, prefix=()) -> list[tuple]:
+    """Every key path of a JSON value (lists by index), leaves and containers."""
+    out = [prefix]
+    if isinstance(value, dict):
+        for k, v in value.items():
+            out += _json_paths(v, prefix + (k,))
+    elif isinstance(value, list):
+        for i, v in enumerate(value[:3]):
+            out += _json_paths(v, prefix + (i,))
+    return out
+
+
+def _set_path(doc, path: tuple, value):
+    if not path:
+        return value
+    target = doc
+    for k in path[:-1]:
+        target = target[k]
+    target[path[-1]] = value
+    return doc
+
+
+def manifest_cases(manifest: dict, count: int, seed: int) -> Iterator[ManifestCase]:
+    """Hostile edits of a finished bag's output (``manifest``: its manifest.json): every entry
+    (``parts[0].name``, ``row.lambda_min``, a histogram bin ...) set to a hostile value, the
+    manifest cut short or replaced by a FIFO, a directory, a link to a file elsewhere; a part
+    or summary.json truncated, a byte flipped, a part removed or added."""
+    import json
+    import os
+
+    rng = random.Random(seed)
+    paths = [p for p in _json_paths(manifest) if p]
+
+    def edit(path, value):
+        def apply(m: Path, _parts: Path, _bag: Path) -> None:
+            doc = json.loads(m.read_text())
+            m.write_text(json.dumps(_set_path(doc, path, value)))
+        return apply
+
+    def cut(m: Path, _p: Path, _b: Path) -> None:
+        data = m.read_bytes()
+        m.write_bytes(data[:rng.randrange(len(data))])
+
+    def fifo(m: Path, _p: Path, _b: Path) -> None:
+        m.unlink()
+        os.mkfifo(m)
+
+    def directory(m: Path, _p: Path, _b: Path) -> None:
+        m.unlink()
+        m.mkdir()
+
+    def link(m: Path, _p: Path, _b: Path) -> None:
+        m.unlink()
+        m.symlink_to("/etc/passwd")
+
+    def damage(which: str, how: str):
+        def apply(_m: Path, parts: Path, bag: Path) -> None:
+            f = parts / "part-00000.parquet" if which == "part" else bag / "summary.json"
+            data = bytearray(f.read_bytes())
+            if how == "truncate":
+                f.write_bytes(bytes(data[:rng.randrange(len(data))]))
+            elif how == "flip":
+                i = rng.randrange(len(data))
+                data[i] ^= 1 << rng.randrange(8)
+                f.write_bytes(bytes(data))
+            elif how == "remove":
+                f.unlink()
+            else:  # an extra part the manifest does not list, and it listed
+                (parts / "part-00001.parquet").write_bytes(bytes(data))
+        return apply
+
+    fixed = [ManifestCase("manifest cut short", cut), ManifestCase("manifest is a FIFO", fifo),
+             ManifestCase("manifest is a directory", directory),
+             ManifestCase("manifest links elsewhere", link)]
+    fixed += [ManifestCase(f"{w} {h}", damage(w, h)) for w in ("part", "summary")
+              for h in ("truncate", "flip", "remove")]
+    fixed.append(ManifestCase("extra part", damage("part", "extra")))
+    for k in range(count):
+        if k < len(fixed):
+            yield fixed[k]
+            continue
+        path = rng.choice(paths)
+        value = rng.choice(HOSTILE_VALUES)
+        yield ManifestCase(f"{'.'.join(map(str, path))} = {str(value)[:40]!r}",
+                           edit(path, value))
+
+
+def check_manifest(case: ManifestCase, current: Callable[[], dict | None], truth: dict,
+                   tally: Tally, timeout: float = 120.0) -> None:
+    """The promise on a tampered output: resume (``current()``, the bag's
+    :func:`~singularity_monitor.offline.fleet.resume.read_current`) returns at once either None
+    (the bag is computed again) or the true row and histogram (``truth``: ``row``,
+    ``lambda_histogram`` of the untouched output), or refuses a link with OutputRefused; never
+    anything else, never a hang."""
+    from singularity_monitor.data.outdir import OutputRefused
+
+    finished, got = run_with_timeout(current, timeout)
+    if not finished:
+        tally.violate(case.name, "resume hung")
+        return
+    if isinstance(got, OutputRefused):
+        tally.count("manifest", "link refused")
+        return
+    if isinstance(got, BaseException):  # the promise: nothing else
+        tally.violate(case.name, f"raised {type(got).__name__}: {got}")
+        return
+    if got is None:
+        tally.count("manifest", "recomputed")
+        return
+    if got.get("row") != truth["row"] or got.get("lambda_histogram") != truth["lambda_histogram"]:
+        tally.violate(case.name, "served a row or histogram that is not the parts' own")
+        return
+    tally.count("manifest", "current (harmless edit)")
