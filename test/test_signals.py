@@ -191,10 +191,14 @@ def test_replay_stops_on_sigterm_like_ctrl_c(tmp_path):
     _long_bag(bag, 300)
     out = tmp_path / "out"
     proc = start("replay", str(bag), "--out", str(out))
-    wait_for(proc, lambda: (out / "margins.parquet.part").exists(), "replay to start writing")
+
+    def staged() -> list[Path]:  # replay builds --out in a hidden sibling (data/outdir.py)
+        return [p for p in tmp_path.iterdir() if p.name.startswith(".out.sm-stage-")]
+    wait_for(proc, lambda: any((p / "margins.parquet.part").exists() for p in staged()),
+             "replay to start writing")
     code, _, err = stop(proc, signal.SIGTERM)
     assert code == 130 and "Traceback" not in err, err
-    assert not (out / "margins.parquet.part").exists() and not (out / "margins.parquet").exists()
+    assert not staged() and not (out / "margins.parquet").exists()
 
 
 def test_a_stop_swallowed_inside_a_callback_is_not_lost():

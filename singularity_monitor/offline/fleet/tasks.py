@@ -19,7 +19,6 @@ Every deliberate error (a damaged or foreign bag, a robot without a chain...) be
 """
 from __future__ import annotations
 
-import contextlib
 import os
 from dataclasses import dataclass, field, replace
 
@@ -277,11 +276,9 @@ def finish_bag(plan: Plan, out: str, options: FleetOptions, *results: RangeResul
         summary["fleet"] = {"bag_id": plan.bag_id, "ranges": len(results),
                             "fingerprint": plan.fingerprint}
         part_dir = layout.part_dir(plan.bag_id)  # checked: not a link planted in --out
-        with os.scandir(part_dir) if os.path.isdir(part_dir) else contextlib.nullcontext(
-                []) as entries:
-            for stale in entries:  # (a name of the real directory: unlinked, not followed)
-                if stale.name not in parts:
-                    remove_tree(stale.path)
+        for name in os.listdir(part_dir) if os.path.isdir(part_dir) else []:
+            if name not in parts:  # a stale entry of the real directory: removed, not followed
+                remove_tree(part_dir / name)
         make_dir(layout.out, layout.bag_dir(plan.bag_id).relative_to(layout.out))
         write_json(layout.summary(plan.bag_id), summary)
         row = summary_row(summary, plan.bag_id)
