@@ -209,7 +209,9 @@ def test_offline_outputs_on_a_full_disk(tiny_fs, capsys, command):
     assert "Traceback" not in err
     from PIL import Image
 
-    for p in out.iterdir():
+    # (replay/validate build --out in a hidden sibling: a failed run leaves neither)
+    assert not [p for p in tiny_fs.iterdir() if ".sm-stage-" in p.name]
+    for p in out.iterdir() if out.exists() else []:
         assert not p.name.endswith(".part"), p
         if p.suffix == ".png":
             with Image.open(p) as im:

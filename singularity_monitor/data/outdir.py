@@ -225,8 +225,8 @@ def check_replaceable(path, flag: str, bag: bool = False) -> None:
     path = Path(path)
     try:
         mode = os.lstat(path).st_mode
-    except FileNotFoundError:
-        return
+    except (FileNotFoundError, NotADirectoryError):
+        return  # nothing there to delete (creating it says why it cannot be written)
     except OSError as exc:
         raise OutputRefused(f"{flag}: {path}: cannot check it: {_err(exc)}") from None
     if stat.S_ISLNK(mode):
