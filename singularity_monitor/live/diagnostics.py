@@ -120,7 +120,9 @@ def margins_status(node_name: str, task: str, hardware_id: str, elements: Sequen
     every tick) or, without certificates, its first-order margin (``window_min``) fell below
     it; OK only when every element is certified for its own uncertainty (a single-error
     guarantee: all errors at once are the uncertainty box status). The message names the
-    window's bottleneck, sought over the ticks outside D (the shared bottleneck rule).
+    window's bottleneck, sought over the ticks outside D (the shared bottleneck rule). Elements
+    that cannot change J (``affects_jacobian`` False) are not counted; when the window entered
+    D, where every margin is 0, the worst is the one closest to D outside it (:func:`_worst`).
     """
     values: list[tuple[str, str]] = []
     if latest is not None:
@@ -131,22 +133,25 @@ def margins_status(node_name: str, task: str, hardware_id: str, elements: Sequen
     if ticks == 0:
         return Status(STALE, full, "no tick since the previous publish", hardware_id,
                       tuple(values))
-    below = np.flatnonzero(window_min < uncertainty)
+    # an element that cannot change J (the tool-frame errors: Element.affects_jacobian, from
+    # ChainConstants.cannot_change) is 0 inside D like every margin but bears any error
+    counted = np.array([e.affects_jacobian for e in elements], dtype=bool)
+    below = np.flatnonzero((window_min < uncertainty) & counted)
     if below.size:
-        worst = int(below[np.argmin(window_min[below] - uncertainty[below])])
-        e = elements[worst]
+        worst = _worst(below, window_min - uncertainty, window_min_outside)
         message = (f"{below.size} first-order margin(s) fell below the stated uncertainty; "
-                   f"worst {e.key}: {window_min[worst]:.4g} < {uncertainty[worst]:.4g} {e.unit}")
+                   + _worst_text(elements[worst], window_min[worst], window_min_outside[worst],
+                                 uncertainty[worst], ""))
         return Status(WARN, full, message, hardware_id, tuple(values))
     if certified_min is not None:
-        short = np.flatnonzero((certified_min < uncertainty) & (uncertainty > 0))
+        short = np.flatnonzero((certified_min < uncertainty) & (uncertainty > 0) & counted)
         if short.size:
-            worst = int(short[np.argmin(certified_min[short] - uncertainty[short])])
-            e = elements[worst]
+            worst = _worst(short, certified_min - uncertainty, window_min_outside)
             message = (f"{short.size} element(s) not certified for the stated uncertainty "
-                       f"(first-order estimates above it are no guarantee); worst {e.key}: "
-                       f"certified radius {certified_min[worst]:.4g} < {uncertainty[worst]:.4g} "
-                       f"{e.unit}")
+                       "(first-order estimates above it are no guarantee); "
+                       + _worst_text(elements[worst], certified_min[worst],
+                                     window_min_outside[worst], uncertainty[worst],
+                                     "certified radius "))
             return Status(WARN, full, message, hardware_id, tuple(values))
     if len(elements) == 0:
         return Status(OK, full, "no elements", hardware_id, tuple(values))
@@ -160,6 +165,25 @@ def margins_status(node_name: str, task: str, hardware_id: str, elements: Sequen
         message = (f"{certified}smallest first-order margin in the window {b.key}: "
                    f"{b.value:.4g} {elements[b.index].unit}")
     return Status(OK, full, message, hardware_id, tuple(values))
+
+
+def _worst(candidates: np.ndarray, shortfall: np.ndarray, outside: np.ndarray) -> int:
+    """The candidate with the largest shortfall below its uncertainty; among equal shortfalls
+    (inside D every margin is 0) the one with the smallest margin outside D, the shared
+    bottleneck rule's choice, not whichever comes first in the chain."""
+    order = np.lexsort((outside[candidates], shortfall[candidates]))
+    return int(candidates[order[0]])
+
+
+def _worst_text(e: Element, value: float, outside: float, uncertainty: float,
+                what: str) -> str:
+    """'worst <key>: ...', saying so when its value is the 0 of a tick inside D."""
+    if value == 0.0 and outside > 0.0:
+        where = (f"smallest outside D {outside:.4g} {e.unit}" if np.isfinite(outside)
+                 else "unbounded outside D")
+        return (f"worst {e.key}: {what}0 inside the singular region ({where}; uncertainty "
+                f"{uncertainty:.4g} {e.unit})")
+    return f"worst {e.key}: {what}{value:.4g} < {uncertainty:.4g} {e.unit}"
 
 
 def box_status(node_name: str, hardware_id: str, model, *, latest: float | None,
