@@ -114,6 +114,7 @@ setup(
     name=PACKAGE,
     version=VERSION,
     packages=find_packages(exclude=["test", "bench"]),
+    package_data={PACKAGE: ["offline/templates/*"]},  # report.html and fleet_report.html
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

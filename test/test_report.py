@@ -34,6 +34,11 @@ needs_chromium = pytest.mark.skipif(
     "apt-get install chromium, which .ci/run does when it is missing)")
 
 PROBE = """<script>
+function widest() {  // the widest table as laid out, in CSS px
+  var w = 0, ts = document.getElementsByTagName("table");
+  for (var i = 0; i < ts.length; i++) w = Math.max(w, ts[i].getBoundingClientRect().width);
+  return w;
+}
 window.addEventListener("load", function () {
   var out = [];
   for (var i = 0; i < document.images.length; i++) {
@@ -55,7 +60,9 @@ window.addEventListener("load", function () {
   }
   var p = document.createElement("pre");
   p.id = "probe-result";
-  p.textContent = JSON.stringify({ready: document.readyState, images: out});
+  p.textContent = JSON.stringify({ready: document.readyState, images: out,
+                                  scrollWidth: document.documentElement.scrollWidth,
+                                  innerWidth: window.innerWidth, widest: widest()});
   document.body.appendChild(p);
 });
 </script>"""
@@ -74,31 +81,31 @@ def six_q(k: int) -> list[float]:
 
 
 # -- the browser --------------------------------------------------------------------------------
-def chromium(tmp: Path, url: str, *mode: str) -> subprocess.CompletedProcess:
-    """One headless Chromium run with a fresh profile; no network (background services off,
-    every host name unresolvable)."""
+def chromium(tmp: Path, url: str, *mode: str, width: int = 1280) -> subprocess.CompletedProcess:
+    """One headless Chromium run with a fresh profile, ``width`` px wide; no network
+    (background services off, every host name unresolvable)."""
     profile = tmp / f"profile-{len(list(tmp.glob('profile-*')))}"
     cmd = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
            "--no-first-run", "--disable-background-networking", "--disable-component-update",
            "--disable-sync", "--host-resolver-rules=MAP * ~NOTFOUND",
-           f"--user-data-dir={profile}", "--window-size=1280,4000", *mode, url]
+           f"--user-data-dir={profile}", f"--window-size={width},4000", *mode, url]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return proc
 
 
-def render(page: Path, tmp: Path) -> tuple[str, dict, Path]:
-    """(rendered DOM, probe result, screenshot) of ``page``."""
+def render(page: Path, tmp: Path, width: int = 1280) -> tuple[str, dict, Path]:
+    """(rendered DOM, probe result, screenshot) of ``page`` in a window ``width`` px wide."""
     tmp.mkdir(parents=True, exist_ok=True)
     shot = tmp / "screenshot.png"
-    chromium(tmp, page.resolve().as_uri(), f"--screenshot={shot}")
+    chromium(tmp, page.resolve().as_uri(), f"--screenshot={shot}", width=width)
     assert shot.is_file()
     probed = page.parent / f".probe-{page.name}"  # beside the page: same directory, same URLs
     text = page.read_text(encoding="utf-8")
     assert text.count("</body>") == 1
     probed.write_text(text.replace("</body>", PROBE + "</body>"), encoding="utf-8")
     try:
-        dom = chromium(tmp, probed.resolve().as_uri(), "--dump-dom").stdout
+        dom = chromium(tmp, probed.resolve().as_uri(), "--dump-dom", width=width).stdout
     finally:
         probed.unlink()
     m = re.search(r'<pre id="probe-result">(.*?)</pre>', dom, re.S)
@@ -129,17 +136,17 @@ def check_images(probe: dict, expected: dict[str, tuple[int, int]]) -> None:
     assert got == expected, (got, expected)
 
 
-def check_screenshot(shot: Path) -> None:
+def check_screenshot(shot: Path, width: int = 1280) -> None:
     """What Chromium drew: the requested size, not blank, and the inline CSS applied (the
-    verdict box is tinted green or red, colours only the stylesheet gives)."""
+    verdict box is tinted green, amber or red, colours only the stylesheet gives)."""
     from PIL import Image
 
     with Image.open(shot) as im:
-        assert im.size == (1280, 4000)
+        assert im.size == (width, 4000)
         px = np.asarray(im.convert("RGB")).astype(int)
     assert px.std() > 10
     top = px[:600].reshape(-1, 3)
-    tints = {(230, 244, 234), (253, 236, 234)}  # .ok and .bad backgrounds
+    tints = {(230, 244, 234), (255, 244, 214), (253, 236, 234)}  # .ok, .warn, .bad
     assert any(np.all(top == t, axis=1).sum() > 5000 for t in tints)
     assert len(np.unique(px[::4, ::4].reshape(-1, 3), axis=0)) > 500  # plots drawn
 
@@ -326,14 +333,26 @@ def test_replay_numbers_on_the_page(replayed, tmp_path):
             want = col[np.argmax(np.abs(col))]
             got = number(field_cell(cells, "dlambda"))
             assert got == pytest.approx(want, rel=1e-3, abs=1e-12), key
-    for key, attr in (("joint", "bottleneck_joint"), ("virtual", "bottleneck_virtual_joint")):
+    outside = data[:, head.index("lambda_min")] >= s["lambda_0"]
+    for key, attr, group in (("joint", "bottleneck_joint", "joints"),
+                             ("virtual", "bottleneck_virtual_joint", "virtual_joints")):
         b = s[attr]
-        cells = p.row(id=f"bottleneck-{key}")
+        cells = p.row(id=f"bottleneck-{key}")  # the paper's bottleneck, by its estimate
         assert cells[1][1] == b["name"]
-        assert number(cells[2][1]) == pytest.approx(b["margin"], rel=1e-3)
-        assert cells[2][1].endswith(b["unit"])
+        assert number(field_cell(cells, "margin")) == pytest.approx(b["margin"], rel=1e-3)
+        assert field_cell(cells, "margin").endswith(b["unit"])
+        # the guarantee leads: the smallest certified radius of the group over the ticks
+        # outside D, read here from margins.parquet
+        mins = {k: data[outside, head.index(f"certified/{k}")].min() for k in s[group]}
+        want = min(mins, key=mins.get)
+        cells = p.row(id=f"bottleneck-{key}-certified")
+        assert cells[1][1] == want
+        assert number(field_cell(cells, "certified")) == pytest.approx(mins[want], rel=1e-3)
+        verdict = re.search(r'id="verdict">(.*?)</div>', dom, re.S).group(1)
+        assert f"smallest certified radius {mins[want]:.4g}" in verdict and want in verdict
     table = dom.split('id="bottleneck-joint"')[0].rsplit("<table", 1)[1]
     assert "first-order estimate" in table  # the margin's column header
+    assert table.index("certified radius") < table.index("first-order estimate")
 
 
 @needs_chromium
@@ -358,8 +377,34 @@ def test_uncertainty_on_the_page(replayed, tmp_path):
              if low(e, 0.01 if k.rsplit("/", 1)[1].startswith("t") else 0.05)}
     assert want and "l_elbow_flex_joint" in want
     assert below == want
-    verdict = re.search(r'id="verdict">(.*?)</p>', dom, re.S).group(1)
-    assert "0.1 rad is not below it: it may reach D" in verdict
+    verdict = re.search(r'id="verdict">(.*?)</div>', dom, re.S).group(1)
+    assert "the stated 0.1 rad is not below it: it may reach D" in verdict
+    # the guarantee: joints whose certified radius is below 0.1 rad somewhere outside D
+    short = [k for k, e in s["joints"].items()
+             if e["min_certified"] is not None and e["min_certified"] < 0.1]
+    assert short and f"NOT covered for {len(short)} element(s)" in verdict
+
+
+@needs_chromium
+def test_box_on_the_page(replayed, tmp_path):
+    """The uncertainty box leads the page: the banner and the box table give summary.json's
+    outcome counts and smallest certified scale, checked here against margins.parquet's
+    per-tick box_outcome and certified_scale columns; the scale over time is plotted."""
+    out, s = replayed
+    assert s["box"]["stated"]
+    head, data = read_table(out / "margins.parquet")
+    outcome = data[:, head.index("box_outcome")].astype(int)
+    scale = data[:, head.index("certified_scale")]
+    dom, _, _ = render(out / "report.html", tmp_path)
+    p = parse(dom)
+    for code, name in enumerate(("certified", "not_certified", "unsafe")):
+        assert int(p.row(id=f"box-{name}")[1][1]) == int((outcome == code).sum())
+    assert number(p.row(id="box-scale")[1][1]) == pytest.approx(np.nanmin(scale), rel=1e-3)
+    verdict = re.search(r'id="verdict">(.*?)</div>', dom, re.S).group(1)
+    assert "Uncertainty box (every stated error at once)" in verdict
+    assert verdict.index("Uncertainty box") < verdict.index("first-order estimate")
+    assert "box_scale.png" in s["files"] and 'id="plot-box_scale"' in dom
+    assert dom.count("witness") >= 1 and dom.count("scale") >= 3
 
 
 def test_paper_comparison_for_pr2(replayed):
@@ -386,7 +431,7 @@ def test_validate_report(validated, tmp_path):
     assert "report.html" in s["files"]
     pngs = [f for f in s["files"] if f.endswith(".png")]
     assert set(pngs) == {"offsets_joint.png", "offsets_geometry.png", "exact_ratio.png",
-                         "bottleneck_margins.png"}
+                         "bottleneck_margins.png", "box_scale.png"}
     dom, probe, shot = render(out / "report.html", tmp_path)
     check_images(probe, {f: png_size(out / f) for f in pngs})
     check_screenshot(shot)
@@ -395,10 +440,13 @@ def test_validate_report(validated, tmp_path):
         b = s["bottleneck_joint" if key == "joint" else "bottleneck_virtual_joint"]
         cells = p.row(id=f"bottleneck-{key}")
         assert cells[1][1] == b["name"]
-        assert number(cells[2][1]) == pytest.approx(b["margin"], rel=1e-3)
+        assert number(field_cell(cells, "margin")) == pytest.approx(b["margin"], rel=1e-3)
         ex = next(r for r in s["exact_at_bottlenecks"][step]["joints"]
                   + s["exact_at_bottlenecks"][step]["virtual_joints"] if r["name"] == b["name"])
-        assert number(cells[5][1]) == pytest.approx(ex["exact"], rel=1e-3)
+        assert number(field_cell(cells, "exact_at_step")) == pytest.approx(ex["exact"], rel=1e-3)
+    n = s["box"]["outcome_counts"]
+    for name in ("certified", "not_certified", "unsafe"):
+        assert int(p.row(id=f"box-{name}")[1][1]) == n[name]
     assert p.row(id="summary-ticks")[1][1] == str(s["ticks"])
 
     # the paper's offset of 0.1 rad on the 4th joint, both ways: Pinocchio's lambda_min of the
@@ -440,10 +488,44 @@ def test_non_pr2_bag_with_singular_ticks(six_bag, tmp_path):
     assert {"geometry_j2.png", "geometry_j4.png"} <= set(pngs)
     check_images(probe, {f: png_size(out / f) for f in pngs})
     check_screenshot(shot)
-    verdict = re.search(r'id="verdict">(.*?)</p>', dom, re.S).group(1)
+    verdict = re.search(r'id="verdict">(.*?)</div>', dom, re.S).group(1)
     assert f"ENTERS the singular region D in {n} of {s['ticks']} ticks" in verdict
     assert 'id="paper"' not in dom
-    assert parse(dom).row(id="summary-robot")[1][1] == "six"
+    p = parse(dom)
+    assert p.row(id="summary-robot")[1][1] == "six"
+
+    # the intervals inside D and the closest approach outside, from margins.parquet here
+    head, data = read_table(out / "margins.parquet")
+    t, lam = data[:, head.index("t")], data[:, head.index("lambda_min")]
+    inside = lam < s["lambda_0"]
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
+    spans = list(zip(edges[::2], edges[1::2]))
+    assert spans and len(spans) == len([a for a, _ in p.rows if "data-interval" in a])
+    for k, (a, b) in enumerate(spans):
+        cells = p.row(**{"data-interval": str(k)})
+        assert number(cells[1][1]) == pytest.approx(t[a], abs=0.006)
+        assert number(cells[2][1]) == pytest.approx(t[b - 1], abs=0.006)
+        assert int(cells[4][1]) == b - a
+        assert number(cells[5][1]) == pytest.approx(lam[a:b].min(), rel=1e-3)
+    ramp = inside.copy()  # the ticks falling monotonically into D or rising out of it
+    for a, b in spans:
+        k = a - 1
+        while k >= 0 and not inside[k]:
+            ramp[k] = True
+            if k == 0 or lam[k - 1] <= lam[k]:
+                break
+            k -= 1
+        k = b
+        while k < len(lam) and not inside[k]:
+            ramp[k] = True
+            if k + 1 == len(lam) or lam[k + 1] <= lam[k]:
+                break
+            k += 1
+    near = int(np.argmin(np.where(ramp, np.inf, lam)))
+    assert f"Closest approach outside D (not counting the way into and out of it): λmin " \
+           f"{lam[near]:.4g} at t = {t[near]:.2f} s" in verdict
+    # and it is not the tick next to D's boundary, where summary.json's minima are
+    assert lam[near] > 2 * s["lambda_0"]
 
 
 @needs_chromium
@@ -539,3 +621,51 @@ def test_plot_labels_come_from_the_schema():
     name = "l_a_very_long_joint_name_of_some_vendor_arm_joint/tz"
     assert P.wrap_name(name).replace("\n", "") == name
     assert "\\$" in P.wrap_name("j$1")
+
+
+@needs_chromium
+def test_tables_reflow_on_a_narrow_screen(validated, tmp_path):
+    """At 500 px (a phone; headless Chromium's narrowest window) no table is wider than the
+    window and the page does not scroll sideways: each row of a wide table becomes a block
+    of labelled lines. At 1280 px the same tables are laid out as tables (wider than 500 px), so the check is not vacuous."""
+    out, _ = validated
+    _, wide, _ = render(out / "report.html", tmp_path / "wide")
+    assert wide["widest"] > 500
+    dom, narrow, shot = render(out / "report.html", tmp_path / "narrow", width=500)
+    assert narrow["innerWidth"] == 500
+    assert narrow["widest"] <= 500, narrow["widest"]
+    assert narrow["scrollWidth"] <= 500, narrow["scrollWidth"]
+    check_screenshot(shot, width=500)
+    assert 'data-label="element"' in dom
+
+
+def test_footer_has_the_one_version(replayed):
+    """The version on the page is package.xml's (the one place it is written)."""
+    out, _ = replayed
+    xml = (Path(__file__).resolve().parent.parent / "package.xml").read_text()
+    version = re.search(r"<version>([^<]+)</version>", xml).group(1)
+    text = (out / "report.html").read_text(encoding="utf-8")
+    footer = re.search(r"<footer>(.*?)</footer>", text, re.S).group(1)
+    assert f"singularity_monitor {version} (replay)" in footer
+
+
+@needs_chromium
+def test_exact_margins_on_the_replay_plot_and_page(six_bag, tmp_path):
+    """replay --exact: joint_margins.png draws the exact series too (it differs from the
+    plot without it), and the bottleneck table has the exact margin, equal to the smallest
+    exact/<joint> of margins.parquet over the ticks away from D."""
+    runs = {}
+    for flag in ((), ("--exact",)):
+        out = tmp_path / ("exact" if flag else "plain")
+        assert main(["replay", six_bag, "--out", out, "--base", "b", "--tip", "tip",
+                     "--locations", "none", *flag]) == 0
+        runs[bool(flag)] = out
+    assert (runs[True] / "joint_margins.png").read_bytes() != \
+        (runs[False] / "joint_margins.png").read_bytes()
+    dom, probe, _ = render(runs[True] / "report.html", tmp_path / "r")
+    cells = parse(dom).row(id="bottleneck-joint")
+    name = cells[1][1]
+    head, data = read_table(runs[True] / "margins.parquet")
+    col = data[:, head.index(f"exact/{name}")]
+    assert number(field_cell(cells, "exact")) >= col[np.isfinite(col) & (col > 0)].min()
+    assert 'data-field="exact"' not in (runs[False] / "report.html").read_text()

@@ -26,10 +26,12 @@ import numpy as np
 
 from singularity_monitor.core.elements import Element
 from singularity_monitor.core.schema import OutputField
+from singularity_monitor.offline.region import away_from_region, runs
 
-__all__ = ["AXIS_COLORS", "D_COLOR", "QUALIFIERS", "element_uncertainty", "exact_ratio_plot",
-           "field_label", "joint_color", "lambda_unit", "offset_plot", "replay_plots",
-           "stated_uncertainty", "text", "three_margins_plot", "wrap_name"]
+__all__ = ["AXIS_COLORS", "D_COLOR", "LAYER_STYLE", "QUALIFIERS", "box_plot",
+           "element_uncertainty", "field_label", "joint_color", "lambda_axes", "lambda_unit",
+           "margin_limits", "pyplot", "replay_plots", "save", "shade_inside",
+           "stated_uncertainty", "text", "wrap_name"]
 
 #: One hue per joint, by chain index (tab10 without its red, which marks the singular region).
 JOINT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf",
@@ -42,11 +44,11 @@ UNCERTAINTY_STYLE = {"color": "black", "ls": ":", "lw": 1.6}
 #: Qualifiers shown with a field's schema label wherever it appears (plots and report.html).
 QUALIFIERS = {"margin": "first-order estimate"}
 
-_LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0,
+LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0,
            "fontsize": 8, "frameon": False}
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -58,7 +60,7 @@ def _plt():
 def field_label(f: OutputField) -> str:
     """The field's schema label, with its qualifier ("first-order estimate") when it has one."""
     q = QUALIFIERS.get(f.name)
-    return f"{f.label}, {q}" if q else f.label
+    return f"{f.label}, {q}" if q and q not in f.label else f.label
 
 
 def _field(model, name: str) -> OutputField:
@@ -70,7 +72,7 @@ def _axis_label(f: OutputField, element: Element | None = None, units: str = "")
     overrides the unit (a group of elements with different units)."""
     q = QUALIFIERS.get(f.name)
     unit = units or f.unit_of(element)
-    return f"{f.label}\n{q} [{unit}]" if q else f"{f.label} [{unit}]"
+    return f"{f.label}\n{q} [{unit}]" if q and q not in f.label else f"{f.label} [{unit}]"
 
 
 #: What λmin's unit is made of for each choice of rows: J's translation rows are in m/rad for
@@ -155,25 +157,18 @@ def stated_uncertainty(model) -> dict[str, Any]:
     return out
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, stop) index runs where ``mask`` is true."""
-    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
-    d = np.diff(m.astype(np.int8))
-    return list(zip(np.nonzero(d == 1)[0], np.nonzero(d == -1)[0]))
-
-
-def _shade_inside(ax, t: np.ndarray, inside: np.ndarray, label: bool = True) -> None:
+def shade_inside(ax, t: np.ndarray, inside: np.ndarray, label: bool = True) -> None:
     """Vertical bands over the times inside D (a lone point gets half a step each side)."""
     if len(t) == 0 or not inside.any():
         return
     step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
-    for k, (a, b) in enumerate(_runs(inside)):
+    for k, (a, b) in enumerate(runs(inside)):
         ax.axvspan(t[a] - step / 2, t[b - 1] + step / 2, color=D_COLOR, alpha=0.13, lw=0,
                    label="inside the singular region D (margins 0)" if label and k == 0
                    else None)
 
 
-def _lambda_axes(ax, t, lam, lambda_0, model, label="λmin (recorded)", color="black") -> None:
+def lambda_axes(ax, t, lam, lambda_0, model, label="λmin (recorded)", color="black") -> None:
     ax.plot(t, lam, color=color, lw=1.4, label=label)
     ax.axhline(lambda_0, color=D_COLOR, ls="--", lw=1.2, label=f"λ0 = {lambda_0:g}")
     ax.axhspan(0, lambda_0, color=D_COLOR, alpha=0.10, lw=0,
@@ -186,7 +181,7 @@ def _lambda_axes(ax, t, lam, lambda_0, model, label="λmin (recorded)", color="b
     ax.grid(alpha=0.3)
 
 
-def _margin_limits(values: np.ndarray, extra: Sequence[float] = ()) -> tuple[float, float, bool]:
+def margin_limits(values: np.ndarray, extra: Sequence[float] = ()) -> tuple[float, float, bool]:
     finite = values[np.isfinite(values) & (values > 0)]
     extra = [float(v) for v in extra if v is not None and v > 0]
     if finite.size == 0:
@@ -204,34 +199,71 @@ def _margin_limits(values: np.ndarray, extra: Sequence[float] = ()) -> tuple[flo
     return lo, hi * 1.5, hi_data > hi * 1.5
 
 
-def _margin_axes(ax, t, margins: np.ndarray, names: Sequence[str], colors: Sequence[str],
-                 ylabel: str, title: str, inside: np.ndarray,
+#: How each margin series is drawn when several share an axis (one colour per element):
+#: the guarantees solid and dotted, the paper's first-order estimate dashed.
+LAYER_STYLE = {"certified": {"ls": "-", "lw": 1.5},
+               "exact": {"ls": (0, (1, 1.5)), "lw": 1.6},
+               "margin": {"ls": (0, (5, 2.5)), "lw": 1.0, "alpha": 0.85}}
+LAYER_TEXT = {"certified": "certified radius (a guarantee)", "exact": "exact margin",
+              "margin": "first-order estimate (the paper's)"}
+
+
+def _margin_axes(ax, t, layers: Sequence[tuple[str, np.ndarray]], names: Sequence[str],
+                 colors: Sequence[str], ylabel: str, title: str, inside: np.ndarray,
                  uncertainty: float | None = None, unc_label: str = "",
-                 minima: Sequence[tuple[float, float] | None] | None = None) -> bool:
-    """The margins on a log axis, ▼ at each one's smallest value outside D (``minima``: the
-    exact (value, t) per curve from summary.json; else the smallest plotted point, which a
-    decimated series may miss next to D). Returns whether larger values are off-scale."""
+                 minima: Sequence[tuple[float, float] | None] | None = None,
+                 away: np.ndarray | None = None) -> bool:
+    """Margin series on a log axis, one colour per element and one line style per series
+    (``layers``: (field name, (N, k) values), the first the lead); ▼ at each element's
+    smallest lead value away from D (``minima``: its exact (value, t) from summary.json when
+    the run stays outside D; else the smallest plotted point not on the way into or out of
+    D (``away``: :func:`~singularity_monitor.offline.region.away_from_region`), so the markers
+    do not pile up on the ticks next to D's boundary). Returns whether larger values are
+    off-scale."""
+    lead = layers[0][1]
+    entered = bool(np.asarray(inside).any())
+    if not entered:
+        away = None
     extra = [uncertainty] if uncertainty else []
-    extra += [m[0] for m in (minima or []) if m and m[0] > 0]
-    lo, hi, clipped = _margin_limits(margins, extra)
-    _shade_inside(ax, t, inside)
+    if not entered:
+        extra += [m[0] for m in (minima or []) if m and m[0] > 0]
+    lo, hi, clipped = margin_limits(np.concatenate([v.ravel() for _, v in layers]), extra)
+    shade_inside(ax, t, inside)
+    multi = len(layers) > 1
     for k, name in enumerate(names):
-        col = margins[:, k]
         color = colors[k]
+        drawn = False
+        for fname, values in layers:
+            col = values[:, k]
+            masked = np.where(np.isfinite(col) & (col > 0), col, np.nan)
+            if np.isnan(masked).all():
+                continue
+            style = LAYER_STYLE.get(fname, {"ls": "-", "lw": 1.2}) if multi else {"lw": 1.2}
+            ax.plot(t, masked, color=color, **style)
+            drawn = True
+        col = lead[:, k]
         masked = np.where(np.isfinite(col) & (col > 0), col, np.nan)
-        if np.isnan(masked).all():  # unbounded wherever it is not 0 (inside D)
+        if not drawn or np.isnan(masked).all():  # unbounded wherever it is not 0 (inside D)
             what = "unbounded" if np.isinf(col).any() else "0: inside D"
             ax.plot([], [], color=color, label=f"{wrap_name(name)} ({what})")
             continue
-        ax.plot(t, masked, lw=1.2, color=color, label=wrap_name(name))
-        if minima and minima[k]:
+        ax.plot([], [], color=color, lw=2, label=wrap_name(name))
+        if not entered and minima and minima[k]:
             ax.plot(minima[k][1], minima[k][0], "v", color=color, ms=6)
-        else:
-            k_min = int(np.nanargmin(masked))
-            ax.plot(t[k_min], masked[k_min], "v", color=color, ms=6)
+            continue
+        pick = np.where(away, masked, np.nan) if away is not None else masked
+        if not np.isnan(pick).all():
+            k_min = int(np.nanargmin(pick))
+            ax.plot(t[k_min], pick[k_min], "v", color=color, ms=6)
+    if multi:
+        for fname, _ in layers:
+            ax.plot([], [], color="0.3", **LAYER_STYLE.get(fname, {}),
+                    label=LAYER_TEXT.get(fname, fname))
     if uncertainty:
         ax.axhline(uncertainty, **UNCERTAINTY_STYLE, label=unc_label)
-    ax.plot([], [], "v", color="0.3", ms=6, label="smallest outside D")
+    lead_text = LAYER_TEXT.get(layers[0][0], layers[0][0]).split(" (")[0]
+    ax.plot([], [], "v", color="0.3", ms=6,
+            label=f"smallest {lead_text}" + (" away from D" if entered else " outside D"))
     ax.plot([], [], ls="none", label="gaps: unbounded (λ' ≈ 0)"
             + ("\nlarger values off-scale" if clipped else ""))
     ax.set_yscale("log")
@@ -262,7 +294,8 @@ def _minima(summary: dict | None, f: OutputField, keys: Sequence[str]
     out: list[tuple[float, float] | None] = []
     for key in keys:
         e = entries.get(key, {})
-        v, t = e.get(f"min_{f.name}"), e.get("t")
+        at = e if f"{f.name}_at" not in e else e[f"{f.name}_at"]  # the primary's at the top
+        v, t = e.get(f"min_{f.name}"), (at or {}).get("t")
         out.append((float(v), float(t)) if v is not None and t is not None else None)
     return out
 
@@ -273,26 +306,27 @@ def replay_plots(out_dir: Path, model, series, locations: Sequence[str],
     """Write lambda_min.png (Fig. 9), joint_dlambda.png (Fig. 7), joint_margins.png (Fig. 8)
     and geometry_<location>.png (Figs. 10-12) for each location; returns the file names.
     ``summary``: replay's summary dict, whose exact minima place the ▼ markers."""
-    plt = _plt()
+    plt = pyplot()
     out_dir = Path(out_dir)
     files = []
     if series is None or len(series.t) == 0:
         return files
     t, lam = series.t, series["lambda_min"]
     nj = model.n_joints
-    dl, mg = series["dlambda"], series["margin"]
+    dl = series["dlambda"]
     f_dl, f_mg = _field(model, "dlambda"), _field(model, "margin")
     joints = list(model.joint_elements)
     names = list(model.joint_names)
     jcolors = [joint_color(k) for k in range(nj)]
     l0 = model.settings.lambda_0
     inside = lam < l0
+    away = away_from_region(lam, l0)
     stride = (f"\n(one point per {series.stride} ticks: the smallest λmin and margins, the "
               "largest |λ'|)" if series.stride > 1 else "")
     rows = f"{model.settings.rows} rows, {model.settings.reference} Jacobian"
 
     fig, ax = plt.subplots(figsize=(11, 4.5))
-    _lambda_axes(ax, t, lam, l0, model)
+    lambda_axes(ax, t, lam, l0, model)
     ax.set_ylim(0, max(float(np.max(lam)) * 1.05, l0 * 2))
     k = int(np.argmin(lam))
     ax.plot(t[k], lam[k], "v", color="black", ms=7,
@@ -300,11 +334,11 @@ def replay_plots(out_dir: Path, model, series, locations: Sequence[str],
     ax.set_title(f"Smallest eigenvalue of J Jᵀ over the trajectory ({rows})"
                  f"{stride}",
                  fontsize=10)
-    ax.legend(**_LEGEND)
-    files.append(_save(fig, out_dir / "lambda_min.png"))
+    ax.legend(**LEGEND)
+    files.append(save(fig, out_dir / "lambda_min.png"))
 
     fig, ax = plt.subplots(figsize=(11, 4.5))
-    _shade_inside(ax, t, inside)
+    shade_inside(ax, t, inside)
     for j in range(nj):
         d = dl[:, j]
         zero = bool(np.all(np.abs(d) < 1e-12))
@@ -317,38 +351,56 @@ def replay_plots(out_dir: Path, model, series, locations: Sequence[str],
                  f"{stride}",
                  fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(**_LEGEND)
-    files.append(_save(fig, out_dir / "joint_dlambda.png"))
+    ax.legend(**LEGEND)
+    files.append(save(fig, out_dir / "joint_dlambda.png"))
 
     fig, ax = plt.subplots(figsize=(11, 4.5))
     units = f_mg.unit.format(unit=_group_units(joints))
     u = element_uncertainty(joints[0], uncertainty) if joints else None
-    _margin_axes(ax, t, mg[:, :nj], names, jcolors, _axis_label(f_mg, units=units),
-                 f"Joint-error bound γθj = |(λ0 − λmin)/λ'j| (Theorem 1, eq. 9, cf. Fig. 8), "
+    layers = _layers(series, slice(0, nj))
+    lead = _field(model, layers[0][0])
+    shown = " and ".join(LAYER_TEXT[n].split(" (")[0] for n, _ in layers[:-1])
+    _margin_axes(ax, t, layers, names, jcolors, _axis_label(lead, units=units),
+                 (f"{shown.capitalize()} (a guarantee) beside the paper's " if len(layers) > 1
+                  else "") + f"γθj = |(λ0 − λmin)/λ'j| (Theorem 1, eq. 9, cf. Fig. 8), "
                  f"{QUALIFIERS['margin']}{stride}", inside, u,
-                 _unc_label(u, "joint", units) if u else "", _minima(summary, f_mg, names))
-    ax.legend(**_LEGEND)
-    files.append(_save(fig, out_dir / "joint_margins.png"))
+                 _unc_label(u, "joint", units) if u else "", _minima(summary, lead, names),
+                 away)
+    ax.legend(**LEGEND)
+    files.append(save(fig, out_dir / "joint_margins.png"))
 
     for loc in locations:
         idx = [k for k, e in enumerate(model.virtual_elements) if e.location == loc]
         if not idx:
             continue
-        files.append(_geometry_plot(plt, out_dir, model, loc, idx, t, dl, mg, inside,
-                                    uncertainty, stride, summary))
+        files.append(_geometry_plot(plt, out_dir, model, loc, idx, t, series, inside,
+                                    away, uncertainty, stride, summary))
+    if "certified_scale" in series.values and ((summary or {}).get("box") or {}).get("stated"):
+        files.append(box_plot(out_dir / "box_scale.png", t, series["certified_scale"],
+                              series["box_outcome"], inside, stride))
     return files
 
 
-def _geometry_plot(plt, out_dir: Path, model, loc: str, idx: list[int], t, dl, mg, inside,
-                   uncertainty, stride: str, summary: dict | None) -> str:
-    """2 x 2 panels: sensitivity (top) and first-order bound (bottom) of the translation axes
+def _layers(series, part: slice) -> list[tuple[str, np.ndarray]]:
+    """The margin series of a group to draw together: the certified radius (the guarantee,
+    the lead), the exact margin when computed (replay --exact) and the first-order estimate,
+    each present in the series."""
+    return [(name, series[name][:, part]) for name in ("certified", "exact", "margin")
+            if name in series.values]
+
+
+def _geometry_plot(plt, out_dir: Path, model, loc: str, idx: list[int], t, series, inside,
+                   away, uncertainty, stride: str, summary: dict | None) -> str:
+    """2 x 2 panels: sensitivity (top) and margins (bottom: the certified radius beside the
+    first-order bound, :func:`_layers`) of the translation axes
     (left, m) and the rotation axes (right, rad) of the uncertainty chain after ``loc``; one
     legend for all four (the axis colours are shared: tx and rx are both x's)."""
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     nj = model.n_joints
-    f_dl, f_mg = _field(model, "dlambda"), _field(model, "margin")
+    dl, mg = series["dlambda"], series["margin"]
+    f_dl = _field(model, "dlambda")
     els = model.virtual_elements
     fig = plt.figure(figsize=(14, 8.5))
     gs = fig.add_gridspec(2, 3, width_ratios=[1, 1, 0.36])
@@ -368,7 +420,7 @@ def _geometry_plot(plt, out_dir: Path, model, loc: str, idx: list[int], t, dl, m
             continue
         e0 = els[sel[0]]
         colors = [AXIS_COLORS[els[k].axis[1]] for k in sel]
-        _shade_inside(a1, t, inside)
+        shade_inside(a1, t, inside)
         for k, color in zip(sel, colors):
             a1.plot(t, dl[:, nj + k], lw=1.2, color=color)
         a1.axhline(0, color="0.4", lw=0.8)
@@ -378,11 +430,14 @@ def _geometry_plot(plt, out_dir: Path, model, loc: str, idx: list[int], t, dl, m
         a1.grid(alpha=0.3)
         a1.tick_params(labelbottom=False)
         u = element_uncertainty(e0, uncertainty)
+        layers = [(n, v[:, [nj + k for k in sel]]) for n, v in
+                  _layers(series, slice(None))]
+        lead = _field(model, layers[0][0])
         clipped |= _margin_axes(
-            a2, t, mg[:, [nj + k for k in sel]], [els[k].axis for k in sel], colors,
-            _axis_label(f_mg, e0),
-            f"{what}s: bound γα (Theorem 2, eq. 14{', cf. Fig. 12' if c == 0 else ''})",
-            inside, u, "", _minima(summary, f_mg, [els[k].key for k in sel]))
+            a2, t, layers, [els[k].axis for k in sel], colors, _axis_label(lead, e0),
+            f"{what}s: " + ("certified radius beside the " if len(layers) > 1 else "")
+            + f"bound γα (Theorem 2, eq. 14{', cf. Fig. 12' if c == 0 else ''})",
+            inside, u, "", _minima(summary, lead, [els[k].key for k in sel]), away)
         if u:
             handles.append(Line2D([], [], **UNCERTAINTY_STYLE,
                                   label=f"configured {what} uncertainty {u:g} {e0.unit}"))
@@ -393,114 +448,63 @@ def _geometry_plot(plt, out_dir: Path, model, loc: str, idx: list[int], t, dl, m
     if inside.any():
         handles.append(Patch(color=D_COLOR, alpha=0.13,
                              label="inside the singular region D\n(margins 0)"))
+    for name, _ in _layers(series, slice(0, 0)):
+        handles.append(Line2D([], [], color="0.3", **LAYER_STYLE[name], label=LAYER_TEXT[name]))
     handles.append(Line2D([], [], ls="none", marker="v", color="0.3",
-                          label="smallest outside D"))
+                          label="smallest " + LAYER_TEXT[_layers(series, slice(0, 0))[0][0]]
+                          .split(" (")[0] + (" away from D" if inside.any() else
+                                              " outside D")))
     handles.append(Line2D([], [], ls="none", label="gaps: unbounded (λ' ≈ 0)"
                           + ("\nlarger values off-scale" if clipped else "")))
     lax = fig.add_subplot(gs[:, 2])
     lax.axis("off")
     lax.legend(handles=handles, loc="upper left", fontsize=9, frameon=False)
     fig.suptitle(f"Geometry error after {text(loc)}: uncertainty chain of six virtual joints "
-                 f"(eq. 6), first-order estimates{stride}", fontsize=11)
-    return _save(fig, out_dir / f"geometry_{loc.replace('/', '_')}.png")
+                 f"(eq. 6), certified radii beside first-order estimates{stride}", fontsize=11)
+    return save(fig, out_dir / f"geometry_{loc.replace('/', '_')}.png")
 
 
-def offset_plot(path: Path, t: np.ndarray, nominal: np.ndarray,
-                perturbed: Mapping[str, np.ndarray], lambda_0: float, title: str,
-                model) -> str:
-    """λmin of the recorded trajectory and of perturbed copies against λ0 (Figs. 9, 13)."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(11, 4.5))
-    colors = ("#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#17becf", "#e377c2")
-    _lambda_axes(ax, t, nominal, lambda_0, model, color="black",
-                 label="nominal" + (" — enters D" if (nominal < lambda_0).any() else ""))
-    for k, (label, lam) in enumerate(perturbed.items()):
-        inside = lam < lambda_0
-        ax.plot(t, lam, lw=1.2, color=colors[k % len(colors)],
-                label=label + (" — enters D" if inside.any() else ""))
-    top = max(float(np.max(nominal)), max((float(np.max(v)) for v in perturbed.values()),
-                                          default=0.0))
-    ax.set_ylim(0, max(top * 1.05, lambda_0 * 2))
-    ax.set_title(text(title), fontsize=10)
-    ax.legend(**_LEGEND)
-    return _save(fig, Path(path))
+def box_plot(path: Path, t: np.ndarray, scale: np.ndarray, outcome: np.ndarray,
+             inside: np.ndarray, stride: str = "") -> str:
+    """The uncertainty box over time (docs/certified.md §4): the certified scale s on a log
+    axis (s ≥ 1: every combination of the stated errors is certified; below the s = 1 line
+    shaded: not certified), unsafe ticks in D's red, no-certificate ticks (NaN) marked at the
+    bottom, the ticks inside D shaded."""
+    plt = pyplot()
+    scale = np.asarray(scale, dtype=float)
+    outcome = np.asarray(outcome)
+    fig, ax = plt.subplots(figsize=(11, 4.2))
+    shade_inside(ax, t, inside)
+    good = np.isfinite(scale) & (scale > 0)
+    ax.plot(t, np.where(good, scale, np.nan), color="#1f77b4", lw=1.4,
+            label="certified scale s of the stated box")
+    ax.axhline(1.0, color="black", ls="--", lw=1.1, label="s = 1: the stated errors")
+    vals = scale[good]
+    lo = min(float(vals.min()) / 2, 0.5) if vals.size else 0.1
+    hi = max(float(np.percentile(vals, 95)) * 3, 2.0) if vals.size else 10.0
+    ax.axhspan(lo / 10, 1.0, color="#e0a000", alpha=0.10, lw=0,
+               label="s < 1: not certified for the stated errors")
+    unsafe = outcome == 2
+    if unsafe.any():
+        ax.plot(t[unsafe], np.full(int(unsafe.sum()), lo * 1.2), "|", color=D_COLOR, ms=10,
+                label=f"unsafe ({int(unsafe.sum())} points): a point of the box inside D")
+    nan = np.isnan(scale)
+    if nan.any():
+        ax.plot(t[nan], np.full(int(nan.sum()), lo * 1.5), "x", color="0.3", ms=5,
+                label="no certificate")
+    counts = [int((outcome == k).sum()) for k in range(3)]
+    ax.set_yscale("log")
+    ax.set_ylim(lo, hi)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("certified scale s [1]")
+    ax.set_title(f"Uncertainty box per point: {counts[0]} certified, {counts[1]} not certified, "
+                 f"{counts[2]} unsafe{stride}", fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(**LEGEND)
+    return save(fig, Path(path))
 
 
-def exact_ratio_plot(path: Path, names: Sequence[str], ratios: np.ndarray, title: str,
-                     highlight: Mapping[str, str] | None = None) -> str:
-    """Horizontal box plot of first-order bound / exact margin per element (1 = exact; > 1
-    optimistic), sorted by median (largest at the top); ``highlight``: element key -> what it
-    is (e.g. "joint bottleneck"), drawn in red and named on its tick label."""
-    plt = _plt()
-    highlight = dict(highlight or {})
-    data = [r[np.isfinite(r)] for r in np.asarray(ratios).T]
-    keep = [k for k, d in enumerate(data) if d.size]
-    keep.sort(key=lambda k: float(np.median(data[k])))
-    omitted = len(names) - len(keep)
-    fig, ax = plt.subplots(figsize=(11, min(max(3.0, 0.26 * len(keep) + 1.8), 30)))
-    if keep:
-        bp = ax.boxplot([data[k] for k in keep], orientation="horizontal", showfliers=True,
-                        widths=0.6, patch_artist=True, medianprops={"color": "black"},
-                        flierprops={"markersize": 3})
-        labels = []
-        for pos, k in enumerate(keep):
-            name = names[k]
-            hot = name in highlight
-            bp["boxes"][pos].set_facecolor(D_COLOR if hot else "#c6dbef")
-            labels.append(text(f"{name}  ({highlight[name]})" if hot else name))
-        ax.set_yticks(range(1, len(keep) + 1), labels, fontsize=8)
-        for tick, k in zip(ax.get_yticklabels(), keep):
-            if names[k] in highlight:
-                tick.set_color(D_COLOR)
-                tick.set_fontweight("bold")
-    ax.axvline(1.0, color="black", ls="--", lw=1, label="first-order estimate = exact")
-    ax.axvspan(1.0, ax.get_xlim()[1] if keep else 10, color="0.5", alpha=0.08, lw=0,
-               label="> 1: the first-order estimate is optimistic")
-    ax.set_xscale("log")
-    ax.set_xlabel("first-order estimate / exact margin  [dimensionless; 1 = exact]")
-    omit = f"; {omitted} without a crossing in range omitted" if omitted else ""
-    ax.set_title(text(title) + omit, fontsize=10)
-    ax.grid(alpha=0.3, which="both", axis="x")
-    ax.legend(**_LEGEND)
-    return _save(fig, Path(path))
-
-
-def three_margins_plot(path: Path, t: np.ndarray,
-                       elements: Mapping[str, tuple[np.ndarray, np.ndarray, np.ndarray, str]],
-                       stated: Mapping[str, float | None] | None = None) -> str:
-    """First-order estimate (eq. 9 / 14), certified radius (CERTIFIED.md §2) and exact margin
-    (§1) of each element in ``elements`` (name -> (first, certified, exact, unit)) over the
-    ticks ``t``, one panel each: the exact curve is the truth, the certified one must stay
-    below it, the first-order one is above it where the paper's estimate is unsafe;
-    ``stated``: name -> the element's stated uncertainty (a dotted line), if any."""
-    plt = _plt()
-    n = len(elements)
-    fig, axes = plt.subplots(n, 1, figsize=(11, 3.6 * n), squeeze=False)
-    for ax, (name, (first, cert, exact, unit)) in zip(axes[:, 0], elements.items()):
-        ax.plot(t, exact, color="black", lw=1.8, label="exact margin (the truth)")
-        ax.plot(t, first, color="#ff7f0e", lw=1.2, ls="--",
-                label="first-order estimate (the paper's)")
-        ax.plot(t, cert, color="#2ca02c", lw=1.4, label="certified radius (a guarantee)")
-        unsafe = np.isfinite(exact) & (first > exact)
-        if unsafe.any():
-            ax.scatter(t[unsafe], first[unsafe], s=12, color=D_COLOR, zorder=3,
-                       label="first-order above exact: unsafe")
-        u = (stated or {}).get(name)
-        if u:
-            ax.axhline(u, **UNCERTAINTY_STYLE, label=f"stated uncertainty {u:g} {unit}")
-        finite = np.concatenate([v[np.isfinite(v)] for v in (first, cert, exact)] +
-                                [np.array([u]) if u else np.zeros(0)])
-        if finite.size:
-            ax.set_ylim(0, float(finite.max()) * 1.08 or 1.0)
-        ax.set_ylabel(text(f"margin of {wrap_name(name)}  [{unit}]"), fontsize=9)
-        ax.set_title(text(f"{name}: first-order, certified and exact margins"), fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.legend(**_LEGEND)
-    axes[-1, 0].set_xlabel("t  [s]")
-    return _save(fig, Path(path))
-
-
-def _save(fig, path: Path) -> str:
+def save(fig, path: Path) -> str:
     """Write ``fig`` as ``path`` whole or not at all: to ``.<name>.part`` first, renamed
     into place; any failure (a full disk: PIL's error, an OSError) removes the part file and
     raises ReplayError with one line."""

@@ -87,13 +87,14 @@ def _above(certified: float, exact: float) -> bool:
     return math.isfinite(exact) and certified > exact * (1 + 1e-9) + TOL
 
 
-def _box_summary(model, q: np.ndarray, t: np.ndarray) -> dict:
+def _box_summary(model, q: np.ndarray, t: np.ndarray) -> tuple[dict, tuple | None]:
     """The uncertainty box (CERTIFIED.md §4) at every tick, the witness search included (about
     0.1 ms a tick, fine offline): outcome counts, the smallest certified scale, and the first
-    tick proven unsafe with its witness (a point of the box inside the region)."""
+    tick proven unsafe with its witness (a point of the box inside the region); and the
+    (scale, outcome) per tick for the box plot (None when no box is stated)."""
     cert = model.certifier
     if cert is None or not np.any(cert.weights > 0):
-        return {"stated": False}
+        return {"stated": False}, None
     b = cert.evaluate_batch(q, witness=True, keep_witness=True)
     counts = {name: int((b.outcome == k).sum()) for k, name in enumerate(OUTCOMES)}
     scale = np.where(np.isnan(b.box_scale), -np.inf, b.box_scale)
@@ -109,7 +110,7 @@ def _box_summary(model, q: np.ndarray, t: np.ndarray) -> dict:
         out["first_unsafe"] = {
             "tick": u, "t": float(t[u]), "lambda_min": float(b.witness_lambda[u]),
             "witness": {e.key: float(v) for e, v in zip(model.elements, delta) if v != 0.0}}
-    return out
+    return out, (b.box_scale, b.outcome)
 
 
 def _optimistic(gamma: float, exact: float) -> bool:
@@ -306,17 +307,18 @@ def validate(traj: Trajectory, out_dir, factors: Sequence[float] = FACTORS,
     }
 
     # 4: the uncertainty box over every tick
-    summary["box"] = _box_summary(model, traj.q, t)
+    summary["box"], box_ticks = _box_summary(model, traj.q, t)
     summary["notes"] = notes
     if plots:
         from singularity_monitor.offline import plots as P
+        from singularity_monitor.offline import validate_plots as VP
 
         for fname, runs, unit, title in perturbed_plots:
             curves = {f"{r['factor']:g} × bound ({r['offset']:+.4g} {unit})": r["_lam"]
                       for r in runs}
-            files.append(P.offset_plot(out_dir / fname, t, res.lambda_min, curves, l0, title,
+            files.append(VP.offset_plot(out_dir / fname, t, res.lambda_min, curves, l0, title,
                                        model))
-        files.append(P.exact_ratio_plot(out_dir / "exact_ratio.png", keys, ratio,
+        files.append(VP.exact_ratio_plot(out_dir / "exact_ratio.png", keys, ratio,
                                         f"First-order estimate vs exact margin over {len(steps)} "
                                         "steps (> 1: optimistic)",
                                         {summary[k]["name"]: w for k, w in
@@ -327,12 +329,15 @@ def validate(traj: Trajectory, out_dir, factors: Sequence[float] = FACTORS,
                                       model.elements[keys.index(summary[k]["name"])].unit)
                  for k in ("bottleneck_joint", "bottleneck_virtual_joint") if summary.get(k)}
         if three:
-            files.append(P.three_margins_plot(
+            files.append(VP.three_margins_plot(
                 out_dir / "bottleneck_margins.png", t[steps],
                 {name: (gam[:, c], cert[:, c], exact[:, c], unit)
                  for name, (c, unit) in three.items()},
                 {name: P.element_uncertainty(model.elements[c], uncertainty)
-                 for name, (c, _) in three.items()}))
+                 for name, (c, _) in three.items()}, ~outside[steps]))
+        if box_ticks is not None:
+            files.append(P.box_plot(out_dir / "box_scale.png", t, box_ticks[0], box_ticks[1],
+                                    ~outside))
     from singularity_monitor.offline.report import validate_report
 
     summary["uncertainty"] = dict(uncertainty)
