@@ -627,7 +627,8 @@ def test_plot_labels_come_from_the_schema():
 def test_tables_reflow_on_a_narrow_screen(validated, tmp_path):
     """At 500 px (a phone; headless Chromium's narrowest window) no table is wider than the
     window and the page does not scroll sideways: each row of a wide table becomes a block
-    of labelled lines. At 1280 px the same tables are laid out as tables (wider than 500 px), so the check is not vacuous."""
+    of labelled lines. At 1280 px the same tables are laid out as tables (wider than
+    500 px), so the check is not vacuous."""
     out, _ = validated
     _, wide, _ = render(out / "report.html", tmp_path / "wide")
     assert wide["widest"] > 500
@@ -669,3 +670,38 @@ def test_exact_margins_on_the_replay_plot_and_page(six_bag, tmp_path):
     col = data[:, head.index(f"exact/{name}")]
     assert number(field_cell(cells, "exact")) >= col[np.isfinite(col) & (col > 0)].min()
     assert 'data-field="exact"' not in (runs[False] / "report.html").read_text()
+
+
+@needs_chromium
+def test_fleet_report_leads_with_the_box_and_escapes(six_bag, tmp_path):
+    """fleet_report.html from the rows of a real replay's summary.json, one under a hostile
+    bag name, and a failed bag with a hostile error: the names are text, the box outcome per
+    bag is summary.json's, the page renders and reflows like report.html."""
+    from singularity_monitor.offline.fleet.report import write_report
+    from singularity_monitor.offline.fleet.summary import error_row, summary_row
+
+    out = tmp_path / "out"
+    assert main(["replay", six_bag, "--out", out, "--base", "b", "--tip", "tip",
+                 "--joint-uncertainty", "0.01", "--no-plots"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    evil = '<script>alert(1)</script>"&.mcap'
+    rows = [summary_row(s, "good"), summary_row({**s, "bag": evil}, "evil"),
+            error_row("<img src=x onerror=alert(2)>.mcap", "bad", "not an MCAP file <b>")]
+    fleet = tmp_path / "fleet"
+    fleet.mkdir()
+    write_report(fleet, rows, None, {"computed": 2}, np.logspace(-8, 1, 91))
+    page = fleet / "fleet_report.html"
+    dom, probe, shot = render(page, tmp_path / "r")
+    assert probe["ready"] == "complete" and shot.is_file()
+    p = parse(dom)
+    assert [t for t, _ in p.tags].count("script") == 1  # the probe only
+    assert not [a for t, a in p.tags if t == "img" and a.get("src") == "x"]
+    assert p.row(**{"data-bag": evil})[1][1] == evil
+    n = s["box"]["outcome_counts"]
+    box = field_cell(p.row(**{"data-bag": s["bag"]}), "box")
+    assert box.endswith(f"{n['certified']:,} / {n['not_certified']:,} / {n['unsafe']:,}")
+    header = dom.split('id="bags"')[1].split("</thead>")[0]
+    assert header.index("uncertainty box") < header.index("the paper's bottleneck joint")
+    assert "not an MCAP file &lt;b&gt;" in page.read_text(encoding="utf-8")
+    _, narrow, _ = render(page, tmp_path / "n", width=500)
+    assert narrow["widest"] <= 500 and narrow["scrollWidth"] <= 500

@@ -1,15 +1,15 @@
 """``fleet_report.html``: the bags ranked by worst margin and histograms across the fleet.
 
 One self-contained file (the figures are PNGs embedded as data URIs, no script, no external
-resource, every string from a bag HTML-escaped), with the conventions of the single-bag
-report.html and plots (:mod:`singularity_monitor.offline.plots`): λ0 and the singular region D
-in D's red, log axes for λmin and margins, the margin named by its schema label as a
-first-order estimate, full joint names.
+resource), rendered from the package's jinja2 template ``fleet_report.html`` with autoescape
+(every string from a bag escaped), with the conventions of the single-bag report.html and
+plots (:mod:`singularity_monitor.offline.plots`): the uncertainty box (the guarantee) before
+the paper's first-order bottleneck per bag, λ0 and the singular region D in D's red, log
+axes for λmin and margins, full joint names.
 """
 from __future__ import annotations
 
 import base64
-import html
 import io
 import math
 from collections.abc import Sequence
@@ -19,17 +19,12 @@ from typing import Any
 import numpy as np
 
 from singularity_monitor.core.schema import field
-from singularity_monitor.errors import ReplayError
 from singularity_monitor.offline.fleet.summary import primary_field, ranked
 from singularity_monitor.offline.plots import D_COLOR, field_label
+from singularity_monitor.offline.report.render import render, write_atomic
+from singularity_monitor.offline.report.views import Row, cell, row, table
 
 __all__ = ["write_report"]
-
-_CSS = """body{font-family:sans-serif;margin:2em;color:#222}table{border-collapse:collapse;
-font-size:13px}td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}
-th{background:#eee}td.l,th.l{text-align:left}tr.in td{background:#fde4e4}
-img{max-width:100%}.err td{background:#fff4d6}"""
-
 
 def _png(fig) -> str:
     buf = io.BytesIO()
@@ -44,11 +39,12 @@ def _fmt(v: Any, digits: int = 4) -> str:
         if not math.isfinite(v):
             return "unbounded" if v > 0 else str(v)
         return f"{v:.{digits}g}"
-    return html.escape(str(v))
+    return str(v)
 
 
 def _figures(rows: Sequence[dict], hist: np.ndarray | None, lambda_0: float | None,
              bins: np.ndarray) -> str:
+    """The four histograms as one PNG data URI."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -107,7 +103,36 @@ def _figures(rows: Sequence[dict], hist: np.ndarray | None, lambda_0: float | No
     fig.tight_layout()
     uri = _png(fig)
     plt.close(fig)
-    return f'<img alt="fleet histograms" src="{uri}">'
+    return uri
+
+
+def _bag_rows(ok: Sequence[dict], p: str) -> list[Row]:
+    rows = []
+    for k, r in enumerate(ok, 1):
+        def margin(prefix: str, r: dict = r) -> str:
+            v = r.get(f"{prefix}_{p}")
+            return "" if v is None else f"{_fmt(v)} {r.get(f'{prefix}_unit') or ''}".strip()
+
+        stated = r.get("box_certified_ticks") is not None
+        rows.append(row([
+            cell(str(k), "n"), r["bag"], _fmt(r["robot"]), cell(f"{r['ticks']:,}", "n"),
+            cell(_fmt(r["duration_s"]), "n"), cell(_fmt(r["lambda_min"]), "n"),
+            cell(_fmt(r["lambda_min_t"]), "n"),
+            cell(f"{100 * (r['singular_fraction'] or 0):.2f} %", "n"),
+            cell(_box_text(r) if stated else "—", data_field="box"),
+            cell(_fmt(r.get("min_certified_scale")) if stated else "—", "n",
+                 data_field="min_certified_scale"),
+            r["bottleneck_joint"] or "-", cell(margin("bottleneck_joint"), "n"),
+            cell(_fmt(r["bottleneck_joint_t"]), "n"), r["bottleneck_geometry"] or "-",
+            cell(margin("bottleneck_geometry"), "n"), cell(_fmt(r["bottleneck_geometry_t"]), "n"),
+        ], class_="in" if (r.get("singular_ticks") or 0) > 0 else None, data_bag=r["bag"]))
+    return rows
+
+
+def _box_text(r: dict) -> str:
+    n = [r.get(f"box_{k}_ticks") or 0 for k in ("certified", "not_certified", "unsafe")]
+    head = "certified" if n[1] == n[2] == 0 else ("UNSAFE" if n[2] else "not certified")
+    return f"{head}: {n[0]:,} / {n[1]:,} / {n[2]:,}"
 
 
 def write_report(out: Path, rows: Sequence[dict], hist: np.ndarray | None,
@@ -119,56 +144,24 @@ def write_report(out: Path, rows: Sequence[dict], hist: np.ndarray | None,
     lambda_0 = next((r["lambda_0"] for r in ok if r.get("lambda_0") is not None), None)
     ticks = sum(r["ticks"] or 0 for r in ok)
     hours = sum(r["duration_s"] or 0.0 for r in ok) / 3600
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Fleet report</title>"
-             f"<style>{_CSS}</style></head><body><h1>Fleet report</h1>",
-             f"<p>{len(rows)} bags: {len(ok)} read ({counts.get('computed', 0)} computed, "
-             f"{counts.get('skipped', 0)} up to date from an earlier run), {len(failed)} could "
-             f"not be read. {ticks:,} ticks, {hours:.2f} h of data."
-             + (f" Singular region: λmin &lt; λ0 = {lambda_0:g}." if lambda_0 is not None
-                else "") + "</p>",
-             _figures(rows, hist, lambda_0, bins),
-             f"<h2>Bags by worst margin</h2><p>Ranked by the bottleneck joint's smallest "
-             f"{html.escape(field_label(field(p)))} (sought outside the singular region), then "
-             "by the smallest λmin. Rows in red enter the singular region.</p>"
-             "<table><tr><th>#</th><th class=l>bag</th>"
-             "<th class=l>robot</th><th>ticks</th><th>duration [s]</th><th>min λmin</th>"
-             "<th>at t [s]</th><th>in region</th><th class=l>bottleneck joint</th>"
-             f"<th>{p}</th><th>at t [s]</th><th class=l>bottleneck geometry error</th>"
-             f"<th>{p}</th><th>at t [s]</th></tr>"]
-    for k, r in enumerate(ok, 1):
-        cls = " class=in" if (r.get("singular_ticks") or 0) > 0 else ""
-
-        def margin(prefix: str, r: dict = r) -> str:
-            v = r.get(f"{prefix}_{p}")
-            return "" if v is None else f"{_fmt(v)} {html.escape(r.get(f'{prefix}_unit') or '')}"
-
-        parts.append(
-            f"<tr{cls}><td>{k}</td><td class=l>{html.escape(r['bag'])}</td>"
-            f"<td class=l>{_fmt(r['robot'])}</td><td>{r['ticks']:,}</td>"
-            f"<td>{_fmt(r['duration_s'])}</td><td>{_fmt(r['lambda_min'])}</td>"
-            f"<td>{_fmt(r['lambda_min_t'])}</td>"
-            f"<td>{100 * (r['singular_fraction'] or 0):.2f} %</td>"
-            f"<td class=l>{html.escape(r['bottleneck_joint'] or '-')}</td>"
-            f"<td>{margin('bottleneck_joint')}</td><td>{_fmt(r['bottleneck_joint_t'])}</td>"
-            f"<td class=l>{html.escape(r['bottleneck_geometry'] or '-')}</td>"
-            f"<td>{margin('bottleneck_geometry')}</td>"
-            f"<td>{_fmt(r['bottleneck_geometry_t'])}</td></tr>")
-    parts.append("</table>")
-    if failed:
-        parts.append("<h2>Bags that could not be read</h2><table><tr><th class=l>bag</th>"
-                     "<th class=l>error</th></tr>")
-        parts += [f"<tr class=err><td class=l>{html.escape(r['bag'])}</td>"
-                  f"<td class=l>{html.escape(r['error'])}</td></tr>" for r in failed]
-        parts.append("</table>")
-    parts.append("<p>Per bag: bags/&lt;bag_id&gt;/summary.json; every tick: margins/ (Parquet, "
-                 "partitioned by bag); this table: fleet_summary.parquet / .csv.</p>"
-                 "</body></html>\n")
-    path = out / "fleet_report.html"
-    tmp = path.with_name(path.name + ".part")
-    try:
-        tmp.write_text("".join(parts), encoding="utf-8")
-        tmp.replace(path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise ReplayError(f"cannot write {path}: {exc.strerror or exc}") from None
-    return path.name
+    label = field_label(field(p))
+    header = ["#", "bag", "robot", "ticks", "duration [s]", "min λmin", "at t [s]",
+              "in region", "uncertainty box: certified / not certified / unsafe ticks",
+              "smallest certified box scale", "the paper's bottleneck joint", label,
+              "at t [s]", "the paper's bottleneck geometry error", label, "at t [s]"]
+    bags = table(header, _bag_rows(ok, p), id="bags")
+    errors = table(["bag", "error"], [row([r["bag"], r["error"]], class_="err")
+                                      for r in failed], id="failed") if failed else None
+    unsafe = sum(1 for r in ok if (r.get("box_unsafe_ticks") or 0) > 0)
+    not_cert = sum(1 for r in ok if (r.get("box_not_certified_ticks") or 0) > 0)
+    stated = sum(1 for r in ok if r.get("box_certified_ticks") is not None)
+    text = render(
+        "fleet_report.html", title="Fleet report", rows=len(rows), ok=len(ok),
+        computed=counts.get("computed", 0), skipped=counts.get("skipped", 0),
+        failed=len(failed), ticks=f"{ticks:,}", hours=f"{hours:.2f}",
+        lambda_0=None if lambda_0 is None else f"{lambda_0:g}",
+        box=(f"Uncertainty box (every stated error at once), per bag: {unsafe} of {stated} "
+             f"bags have unsafe ticks, {not_cert} have ticks that are not certified."
+             if stated else "No bag carries a box certificate."),
+        figure=_figures(rows, hist, lambda_0, bins), label=label, bags=bags, errors=errors)
+    return write_atomic(out / "fleet_report.html", text)
