@@ -162,7 +162,8 @@ def bottleneck_table(run: Run) -> Table:
     header += [f"the paper's first-order estimate, smallest{where}", "at t",
                "stated uncertainty"]
     if exact_at is not None:
-        header += ["exact margin at the first-order bottleneck's tick", "first-order / exact",
+        header += ["exact margin at validate's bottleneck tick (smallest first-order outside D)",
+                   "first-order / exact",
                    "constant offsets (× the bound) that enter D"]
     rows = []
     for key, what, virtual in GROUPS:
@@ -210,7 +211,8 @@ def _bottleneck_row(run: Run, label: str, name: str, virtual: bool, has_exact: b
             hit = next((r for r in ex.get("joints", []) + ex.get("virtual_joints", [])
                         if r["name"] == name), None)
             runs = run.summary.get("virtual_offsets" if virtual else "joint_offsets") or []
-            cells += [cell(num(hit["exact"], e.unit, "no crossing within range") if hit else "—",
+            cells += [cell([num(hit["exact"], e.unit, "no crossing within range"),
+                            f"(t = {seconds(ex.get('t'))})"] if hit else "—",
                            "n", data_field="exact_at_step"),
                       cell(num(hit["ratio"], "", "—") if hit else "—", "n"),
                       offsets_text(runs)]
