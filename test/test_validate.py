@@ -202,3 +202,59 @@ def test_box_counts_and_first_unsafe_witness(validated_box, pr2_chain):
     assert np.all(np.abs(delta) <= w * (1 + 1e-12))
     lam = float(_independent(pr2_chain).lambda_min((q + delta[:7])[None], delta[None, 7:])[0])
     assert lam < s["lambda_0"] and lam == pytest.approx(u["lambda_min"], abs=1e-10)
+
+
+def _rows_with(png, rgb, left=0.62) -> tuple[int, int]:
+    """(pixels of exactly ``rgb`` in the plot area left of the legend, distinct rows they
+    span)."""
+    from PIL import Image
+
+    with Image.open(png) as im:
+        px = np.asarray(im.convert("RGB")).astype(int)
+    hit = np.all(px[:, : int(px.shape[1] * left)] == rgb, axis=2)
+    return int(hit.sum()), len(np.unique(np.nonzero(hit)[0]))
+
+
+def test_three_margins_plot_shows_every_series(tmp_path):
+    """A first-order estimate that shoots up to 730 rad beside a certified radius and an
+    exact margin of a few 0.01 rad: on the log axis the certified curve (its own green) spans
+    many pixel rows instead of lying flat at 0, the first-order curve is visible too, and the
+    ticks inside D are shaded."""
+    from singularity_monitor.offline.validate_plots import three_margins_plot
+
+    t = np.linspace(0.0, 10.0, 60)
+    exact = 0.05 + 0.04 * np.sin(t)
+    cert = exact / 3
+    first = np.where(np.abs(t - 5) < 0.3, 730.0, exact * 1.2)
+    inside = (t > 7) & (t < 7.6)
+    for v in (exact, cert, first):
+        v[inside] = 0.0
+    png = tmp_path / "three.png"
+    three_margins_plot(png, t, {"j1": (first, cert, exact, "rad")}, {"j1": 0.01}, inside)
+    green, green_rows = _rows_with(png, (44, 160, 44))
+    orange, _ = _rows_with(png, (255, 127, 14))
+    assert green > 100 and green_rows > 40, (green, green_rows)
+    assert orange > 50
+    d, _ = _rows_with(png, (249, 227, 227))  # D's red at alpha 0.13 on white: the shading
+    assert d > 1000
+
+
+def test_offset_runs_are_told_apart(tmp_path):
+    """Offsets that move λmin by 1e-6 (curves that coincide at the line width): each run keeps
+    its own visible pixels, in the panel of λmin minus the nominal λmin."""
+    import argparse
+
+    from singularity_monitor.commands.common import build_model
+    from singularity_monitor.offline.validate_plots import offset_plot
+
+    model = build_model(argparse.Namespace(urdf=None, base=None, tip=None, lambda0=None,
+                                           reference="spatial", rows="full", locations="none"))
+    t = np.linspace(0.0, 5.0, 200)
+    nominal = 0.02 + 0.005 * np.cos(t)
+    runs = {f"{f:g} × bound": nominal - f * 1e-6 * (1 + 0.2 * np.sin(t))
+            for f in (0.5, 0.9, 1.1, 2.0)}
+    png = tmp_path / "offsets.png"
+    offset_plot(png, t, nominal, runs, 0.01, "offsets", model)
+    for rgb in ((31, 119, 180), (255, 127, 14), (148, 103, 189), (140, 86, 75)):
+        n, rows = _rows_with(png, rgb, left=0.72)
+        assert n > 300 and rows > 20, (rgb, n, rows)
