@@ -89,7 +89,8 @@ def _figures(rows: Sequence[dict], hist: np.ndarray | None, lambda_0: float | No
         for a in (axes[0, 0], axes[0, 1]):
             a.axvline(lambda_0, color=D_COLOR, ls="--", lw=1.2, label=f"λ0 = {lambda_0:g}")
             a.legend(fontsize=8)
-    units = sorted({r.get("bottleneck_joint_unit") for r in ok if r.get("bottleneck_joint_unit")})
+    units = sorted({str(r["bottleneck_joint_unit"]) for r in ok
+                    if r.get("bottleneck_joint_unit")})
     axes[1, 0].set_xlabel(f"{field_label(field(p))} [{', '.join(units) or '-'}]")
     axes[0, 1].set_xlabel("λmin(J Jᵀ)")
     axes[1, 1].set_xlabel("fraction of ticks")

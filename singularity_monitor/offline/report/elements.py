@@ -182,16 +182,16 @@ def exact_section(run: Run) -> dict[str, Any]:
         ex = (s.get("exact_at_bottlenecks") or {}).get(step_key)
         if not ex:
             continue
-        rows = [[r["name"], cell(num(r.get("certified"), units.get(r["name"], ""), "—"), "n"),
-                 cell(num(r["exact"], units.get(r["name"], ""), "no crossing within range"),
-                      "n"),
-                 cell(num(r["first_order"], units.get(r["name"], "")), "n"),
-                 cell(num(r["ratio"], "", "—"), "n"), "yes" if r["optimistic"] else "no"]
-                for r in ex["joints"] + ex["virtual_joints"]]
+        step_rows: list[Any] = [
+            [r["name"], cell(num(r.get("certified"), units.get(r["name"], ""), "—"), "n"),
+             cell(num(r["exact"], units.get(r["name"], ""), "no crossing within range"), "n"),
+             cell(num(r["first_order"], units.get(r["name"], "")), "n"),
+             cell(num(r["ratio"], "", "—"), "n"), "yes" if r["optimistic"] else "no"]
+            for r in ex["joints"] + ex["virtual_joints"]]
         details.append((f"every element at the paper's {what} bottleneck's tick {ex['step']} "
                         f"(t = {seconds(ex['t'])})",
                         table(["element", "certified radius", "exact margin",
                                f"first-order margin ({QUALIFIERS['margin']})",
-                               "first-order / exact", "optimistic"], rows,
+                               "first-order / exact", "optimistic"], step_rows,
                               id=f"exact-at-{what}")))
     return {"text": text, "details": details}

@@ -191,7 +191,7 @@ def _bottleneck_row(run: Run, label: str, name: str, virtual: bool, has_exact: b
     e = run.element(name)
     k = [x.key for x in run.group(virtual)].index(name)
     u = element_uncertainty(e, run.uncertainty)
-    cells = [label, name]
+    cells: list[Any] = [label, name]
     c_val, c_t = (run.minima("certified", virtual) if _certified_name(run) else (None, None))
     cv = float(c_val[k]) if c_val is not None else None
     cells += [cell(num(cv, e.unit, "unbounded" if c_val is not None else "—"),

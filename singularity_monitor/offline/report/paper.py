@@ -22,7 +22,7 @@ __all__ = ["PAPER", "is_pr2", "paper_offsets", "paper_table"]
 #: Joints and locations by their place in the chain: the elbow flex is the 4th joint (θ4); the
 #: geometry error "between the third and fourth link" follows the 3rd joint, "between the sixth
 #: and seventh link" the 6th.
-PAPER = {
+PAPER: dict[str, Any] = {
     "joint_index": 3, "joint_margin_rad": 0.085, "joint_offset_rad": 0.1,
     "geometry_after_index": 2, "geometry_axis": "tx", "geometry_margin_m": 0.074,
     "geometry_offset_m": 0.10, "little_effect_after_index": 5,
