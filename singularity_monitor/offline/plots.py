@@ -202,7 +202,7 @@ def margin_limits(values: np.ndarray, extra: Sequence[float] = ()) -> tuple[floa
 #: How each margin series is drawn when several share an axis (one colour per element):
 #: the guarantees solid and dotted, the paper's first-order estimate dashed.
 LAYER_STYLE = {"certified": {"ls": "-", "lw": 1.5},
-               "exact": {"ls": (0, (1, 1.5)), "lw": 1.6},
+               "exact": {"ls": (0, (4, 1.5, 1, 1.5)), "lw": 1.4},
                "margin": {"ls": (0, (5, 2.5)), "lw": 1.0, "alpha": 0.85}}
 LAYER_TEXT = {"certified": "certified radius (a guarantee)", "exact": "exact margin",
               "margin": "first-order estimate (the paper's)"}
@@ -435,8 +435,8 @@ def _geometry_plot(plt, out_dir: Path, model, loc: str, idx: list[int], t, serie
         lead = _field(model, layers[0][0])
         clipped |= _margin_axes(
             a2, t, layers, [els[k].axis for k in sel], colors, _axis_label(lead, e0),
-            f"{what}s: " + ("certified radius beside the " if len(layers) > 1 else "")
-            + f"bound γα (Theorem 2, eq. 14{', cf. Fig. 12' if c == 0 else ''})",
+            f"{what}s: " + ("certified radius, " if len(layers) > 1 else "")
+            + f"bound γα (eq. 14{', cf. Fig. 12' if c == 0 else ''})",
             inside, u, "", _minima(summary, lead, [els[k].key for k in sel]), away)
         if u:
             handles.append(Line2D([], [], **UNCERTAINTY_STYLE,

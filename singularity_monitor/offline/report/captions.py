@@ -10,7 +10,7 @@ _CAPTIONS = {
                      "ticks inside D.",
     "joint_dlambda.png": "Sensitivity λ'j of λmin to each joint (eq. 11, cf. Fig. 7).",
     "joint_margins.png": "Per joint: the certified radius (solid, a guarantee), the exact "
-                         "margin (dotted, with --exact) and the paper's first-order estimate "
+                         "margin (dash-dotted, with --exact) and the paper's first-order estimate "
                          "γθj (dashed, eq. 9, cf. Fig. 8), log axis; ▼ each joint's smallest "
                          "certified radius away from D.",
     "offsets_joint.png": "The trajectory re-evaluated with constant offsets of 0.5 to 2 × the "
