@@ -250,14 +250,22 @@ def test_resume_recomputes_an_edited_manifest_row(bag, tmp_path):
     assert res["status"] == "computed"
 
 
-@pytest.mark.parametrize("entry", ["../../etc/passwd", "/etc/passwd", "summary.json",
-                                   "part-00000.parquet/../../x"])
+@pytest.mark.parametrize("entry", ["/etc/passwd", "../../../victim/keep.txt",
+                                   "../../bags/{bid}/summary.json", "part-00000.parquet/../x"])
 def test_resume_refuses_part_entries_outside(bag, tmp_path, entry):
+    """A part listed as a file outside the bag's part directory (every one exists) was
+    accepted, and the bag skipped as current."""
     out = tmp_path / "out"
     plan, _ = run_bag(str(bag), out, options([]))
+    _outside(tmp_path)
+    entry = entry.format(bid=plan.bag_id)
 
     def edit(m):
-        m["parts"][0]["name"] = entry
+        first = m["parts"][0]
+        if isinstance(first, str):  # (the manifest before sizes and checksums)
+            m["parts"][0] = entry
+        else:
+            first["name"] = entry
     _rewrite(_manifest(out, plan.bag_id), edit)
     _, res = run_bag(str(bag), out, options([]))
     assert res["status"] == "computed"
@@ -277,10 +285,16 @@ def test_resume_with_a_manifest_that_is_not_a_file(bag, tmp_path, kind):
         m.mkdir()
         (m / "inner").write_text("x")
     done: dict = {}
-    t = threading.Thread(target=lambda: done.update(res=run_bag(str(bag), out, options([]))[1]),
-                         daemon=True)
+
+    def resume() -> None:
+        try:
+            done["res"] = run_bag(str(bag), out, options([]))[1]
+        except Exception as exc:  # noqa: BLE001 - reported below
+            done["error"] = exc
+    t = threading.Thread(target=resume, daemon=True)
     t.start()
     t.join(600)  # a hang is forever: this only keeps the suite from blocking with it
+    assert "error" not in done, repr(done["error"])
     assert "res" in done, "resume hung on the manifest"
     assert done["res"]["status"] == "computed"
     assert m.is_file() and not m.is_symlink()
@@ -368,12 +382,14 @@ def test_replay_refuses_an_out_that_is_not_ours(bag, tmp_path, capsys):
     assert _snapshot(victim) == {"keep.txt": b"not yours\n"}
 
 
-def test_validate_failed_leaves_the_earlier_run_whole(bag, bag_b, tmp_path, monkeypatch):
+def test_validate_failed_leaves_the_earlier_run_whole(bag, tmp_path, monkeypatch):
+    """validate of B (the reference bag: it has bottlenecks, so plots) into A's --out, stopped
+    after B's plots were written, left them beside A's summary."""
     from singularity_monitor.commands.main import main
     from singularity_monitor.offline import report
 
     out = tmp_path / "out"
-    common = ["--exact-steps", "2", "--no-plots"]
+    common = ["--exact-steps", "2"]
     assert main(["validate", str(bag), "--out", str(out), *common]) == 0
     before = _outs(out)
     assert "summary.json" in before
@@ -381,7 +397,8 @@ def test_validate_failed_leaves_the_earlier_run_whole(bag, bag_b, tmp_path, monk
     def fail(*_a, **_k):
         raise KeyboardInterrupt
     monkeypatch.setattr(report, "validate_report", fail)
-    assert main(["validate", str(bag_b), "--out", str(out), *common]) == 130  # a stop
+    assert main(["validate", str(resources.reference_bag()), "--out", str(out),
+                 *common]) == 130  # a stop
     assert _outs(out) == before
     assert not [p for p in tmp_path.iterdir() if ".sm-stage-" in p.name]
 
