@@ -93,17 +93,19 @@ def box_of(model, result, q) -> dict:
     search finds one."""
     scale = float(result["certified_scale"])
     outcome = int(result["box_outcome"])
-    witness = None
+    witness = unsafe_scale = None
     if outcome == NOT_CERTIFIED and np.any(model.certifier.weights > 0):
         w = model.witness(q)
-        if w is not None:
+        if w is not None and w.inside:  # (a point beyond the box only gives s_u)
             outcome, witness = UNSAFE, w.to_dict()
+        unsafe_scale = None if w is None else float(w.scale)
     elif outcome == UNSAFE:  # inside the region: the nominal configuration is the witness
+        unsafe_scale = 0.0
         witness = {"joints": [0.0] * model.n_joints,
                    "virtual_joints": [0.0] * len(model.virtual_elements),
                    "lambda_min": float(result.lambda_min)}
     return {"certified_scale": None if not math.isfinite(scale) else scale,
-            "outcome": OUTCOMES[outcome], "witness": witness,
+            "unsafe_scale": unsafe_scale, "outcome": OUTCOMES[outcome], "witness": witness,
             "reason": model.certifier.box_reason}
 
 
@@ -120,6 +122,9 @@ def format_box(box: dict, model) -> list[str]:
     if box["witness"]:
         lines.append(f"  witness: lambda_min {box['witness']['lambda_min']:.6g} < lambda_0 at "
                      "errors within the box (see --json)")
+    elif box.get("unsafe_scale") is not None:
+        lines.append(f"  not certified, not proven unsafe: the box scaled by "
+                     f"{box['unsafe_scale']:.4g} has a point inside the region (s_u)")
     return lines
 
 

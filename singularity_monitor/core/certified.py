@@ -68,6 +68,7 @@ import numpy as np
 from singularity_monitor.core import certified_kernels as CK
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core.constants import ChainConstants, chain_constants
+from singularity_monitor.core.kernels import box_congruence as BC
 from singularity_monitor.errors import KinematicsError, ModelError
 
 if TYPE_CHECKING:  # margins and exact import this module at run time
@@ -86,6 +87,11 @@ EXACT_TOL = 1e-10
 EXACT_MAXIT = 20000
 #: Projected-gradient steps of the witness search after the first-order worst corner.
 WITNESS_STEPS = 6
+#: The unsafe-scale search (issue 17 §2) looks for a witness within this many times the stated
+#: box; the box status is WARN when it finds one there (live/diagnostics.box_status).
+UNSAFE_FACTOR = 2.0
+#: Bisection steps that move a witness towards the box centre along its ray (smaller s_u).
+UNSAFE_SHRINK_STEPS = 12
 
 _BOX_REASONS = {
     CK.BOX_OUTSIDE_LIMITS: "a prismatic joint is beyond its position limits, which the box "
@@ -165,11 +171,19 @@ class Witness:
     joints: np.ndarray          # (n,) joint errors, rad or m
     virtual_joints: np.ndarray  # (6 L,) virtual-joint errors in MarginModel.virtual_names order
     lambda_min: float
+    #: the point's own box scale max_e |delta_e| / w_e: <= 1 inside the stated box (unsafe),
+    #: above 1 a point of a larger box (s_u, issue 17 §2: the stated box is not proven unsafe)
+    scale: float = 1.0
+
+    @property
+    def inside(self) -> bool:
+        """A point of the stated box (the box is unsafe)."""
+        return bool(self.scale <= 1.0)
 
     def to_dict(self) -> dict:
         return {"joints": [float(v) for v in self.joints],
                 "virtual_joints": [float(v) for v in self.virtual_joints],
-                "lambda_min": float(self.lambda_min)}
+                "lambda_min": float(self.lambda_min), "scale": float(self.scale)}
 
 
 @dataclass(frozen=True)
@@ -215,6 +229,12 @@ class Certified:
     box_reason: str | None
     outcome: str
     witness: Witness | None
+    #: the congruence certificate alone (kernels/box_congruence.py; box_scale is the max of
+    #: it, C and D'); s_u: the smallest scale with a known witness (inf: none found within
+    #: UNSAFE_FACTOR, NaN: not searched) and that witness
+    box_scale_k: float = math.nan
+    unsafe_scale: float = math.nan
+    unsafe_witness: Witness | None = None
 
     @property
     def singular(self) -> bool:
@@ -226,6 +246,7 @@ class Certified:
         ex = self.exact
         out: dict[str, Any] = {"elements": [], "box": {
             "certified_scale": num(self.box_scale),
+            "unsafe_scale": num(self.unsafe_scale),
             "outcome": self.outcome,
             "witness": None if self.witness is None else self.witness.to_dict(),
             "reason": self.box_reason}}
@@ -328,7 +349,8 @@ class CertifiedModel:
         return q
 
     def tick_args(self) -> tuple:
-        """The static arguments of certified_kernels.tick_kernel after q."""
+        """The static arguments of certified_kernels.tick_kernel (and of
+        kernels.box_congruence.tick_kernel, which the models call) after q."""
         twists, frames0, tip0, prismatic, real = self._arrays
         cert = CK.pack_certified(self._w, self.cannot_change, self.b0, self.b1,
                                  self._box_static, self._limit)
@@ -362,10 +384,10 @@ class CertifiedModel:
         q = self._check(np.asarray(q, dtype=np.float64).reshape(-1))
         nr, m, nl, E = len(self._rows), self.n, len(self._locs), self.size
         # one buffer, viewed as the kernel's outputs: no concatenation afterwards
-        buf = np.empty(nr + 3 * E + 4)
+        buf = np.empty(nr + 3 * E + 5)
         eig, dl, fo = buf[:nr], buf[nr:nr + E], buf[nr + E:nr + 2 * E]
         radius, box = buf[nr + 2 * E:nr + 3 * E], buf[nr + 3 * E:]
-        mult = CK.tick_kernel(q, *self._tick, eig, dl[:m], fo[:m],
+        mult = BC.tick_kernel(q, *self._tick, eig, dl[:m], fo[:m],
                               dl[m:].reshape(nl, 6), fo[m:].reshape(nl, 6), radius, _EMPTY,
                               box)
         if not math.isfinite(eig[0]) or np.isnan(radius).any():
@@ -375,24 +397,27 @@ class CertifiedModel:
         self._to_physical(radius, fo, dl)
         status = int(box[3])
         scale = float(box[0])
-        wit = None
+        wit = unsafe = None
+        s_u = math.nan
         code = int(box_outcome(eig[0], self.lambda_0, scale))
         outcome = OUTCOMES[code]
         if code == CK.UNSAFE:
-            wit = Witness(np.zeros(m), np.zeros(6 * nl), float(eig[0]))
+            wit = unsafe = Witness(np.zeros(m), np.zeros(6 * nl), float(eig[0]), 0.0)
+            s_u = 0.0
             # (delta = 0 is a point of every box: the nominal configuration itself)
         elif code == CK.NOT_CERTIFIED:
             if witness and np.any(self.weights > 0):
-                wit_delta, lam_w = self.witness(q, lamprime)
-                if lam_w < self.lambda_0:
+                s_u, unsafe = self.unsafe_scale(q, lamprime)
+                if unsafe is not None and unsafe.inside:
                     outcome = "unsafe"
-                    wit = Witness(wit_delta[:m], wit_delta[m:], lam_w)
+                    wit = unsafe
         return Certified(
             lambda_min=float(eig[0]), lambda_0=self.lambda_0, eigenvalues=eig,
             repeated=mult > 1, names=self.names, units=self.units, dlambda=dl,
             first_order=fo, certified=radius, exact=self.exact(q) if exact else None,
             box_scale=scale, box_scale_c=float(box[1]), box_scale_d=float(box[2]),
-            box_reason=self._box_reason(status), outcome=outcome, witness=wit)
+            box_reason=self._box_reason(status), outcome=outcome, witness=wit,
+            box_scale_k=float(box[4]), unsafe_scale=s_u, unsafe_witness=unsafe)
 
     def _to_physical(self, *element_arrays: np.ndarray) -> None:
         """Kernel units -> physical, in place: lengths of geometry translations (radii,
@@ -421,6 +446,57 @@ class CertifiedModel:
                                 int(self.witness_steps), delta)
         return delta * self._length, float(lam)
 
+    def _lambda_at(self, q: np.ndarray, delta: np.ndarray) -> float:
+        """lambda_min with the errors delta (E,, kernels' units) on the augmented chain (the
+        witness search's own evaluation: real kinematics, not a bound)."""
+        (twists, frames0, tip0, prismatic, real), col_of, joint_col = self._augmented()
+        x = np.zeros(twists.shape[0])
+        x[joint_col] = q
+        np.add.at(x, col_of, delta)
+        nr, mc = len(self._rows), twists.shape[0]
+        return float(CK._aug_lambda(x, twists, frames0, tip0, prismatic, real, self._rows,
+                                    self._reference, self.lambda_0, np.empty(nr),
+                                    np.empty(mc), np.empty(mc)))
+
+    def unsafe_scale(self, q: np.ndarray, lamprime: np.ndarray | None = None,
+                     factor: float = UNSAFE_FACTOR) -> tuple[float, Witness | None]:
+        """(s_u, its witness): the smallest box scale at which a point inside the region is
+        known (issue 17 §2), with the witness search of CERTIFIED.md §4 in the stated box, then
+        (none found) in the box scaled by ``factor``; the point found is then moved towards the
+        centre along its ray by bisection on lambda_min < lambda_0 (each step re-evaluated with
+        the real kinematics). Its scale max_e |delta_e| / w_e is s_u (<= 1: the stated box is
+        unsafe). (inf, None) when no point is found within ``factor``."""
+        q = self._check(np.asarray(q, dtype=np.float64).reshape(-1))
+        if lamprime is None:
+            lamprime = self.evaluate(q, exact=False, witness=False).dlambda * self._length
+        active = self._w > 0
+        if not active.any():
+            return math.inf, None
+        (twists, frames0, tip0, prismatic, real), col_of, joint_col = self._augmented()
+        lp = np.ascontiguousarray(lamprime, dtype=np.float64)
+        for f in (1.0, float(factor)) if factor > 1.0 else (1.0,):
+            delta = np.empty(self.size)
+            lam = CK.witness_kernel(q, col_of, joint_col, twists, frames0, tip0, prismatic,
+                                    real, self._rows, self._reference, self.lambda_0,
+                                    self._w * f, lp, int(self.witness_steps), delta)
+            if lam < self.lambda_0:
+                break
+        else:
+            return math.inf, None
+        lo, hi = 0.0, 1.0  # lambda_min(hi delta) < lambda_0 is known
+        for _ in range(UNSAFE_SHRINK_STEPS):
+            mid = 0.5 * (lo + hi)
+            val = self._lambda_at(q, mid * delta)
+            if val < self.lambda_0:
+                hi, lam = mid, val
+            else:
+                lo = mid
+        delta = hi * delta
+        s_u = float(np.max(np.abs(delta[active]) / self._w[active]))
+        d = delta * self._length
+        m = self.n
+        return s_u, Witness(d[:m], d[m:], float(lam), s_u)
+
     def exact(self, q: Iterable[float], which: Sequence[int] | None = None) -> ExactResult:
         """Exact margins (CERTIFIED.md §1) of every element, or of the indices in ``which``
         (:class:`~singularity_monitor.core.exact.ExactSolver`, the one implementation)."""
@@ -445,7 +521,7 @@ class CertifiedModel:
         dl, fo = np.empty((N, E)), np.empty((N, E))
         radius, box = np.empty((N, E)), np.empty((N, 4))
         mult = np.empty(N, dtype=np.int64)
-        CK.tick_batch_kernel(qs, *self._tick, eig, dl[:, :m], fo[:, :m],
+        BC.tick_batch_kernel(qs, *self._tick, eig, dl[:, :m], fo[:, :m],
                              dl[:, m:].reshape(N, nl, 6), fo[:, m:].reshape(N, nl, 6), radius,
                              np.empty((N, 0)), box, mult)
         lamprime = dl.copy() if witness else dl  # the kernels' units: the corners' signs

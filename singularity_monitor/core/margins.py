@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from singularity_monitor.core import certified_kernels as CK
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core import schema as S
 from singularity_monitor.core.certified import CertifiedModel, Uncertainty
@@ -34,6 +33,7 @@ from singularity_monitor.core.chain import Chain
 from singularity_monitor.core.defaults import DEFAULT_LAMBDA_0
 from singularity_monitor.core.elements import BASE, VIRTUAL_AXES, Element
 from singularity_monitor.core.extremes import Bottleneck, bottleneck
+from singularity_monitor.core.kernels import box_congruence as BC
 from singularity_monitor.errors import KinematicsError, ModelError
 
 __all__ = ["BASE", "BatchMargins", "DEFAULT_LAMBDA_0", "MarginModel", "MarginSettings", "Margins",
@@ -400,7 +400,7 @@ class MarginModel:
                                         self._reference, float(self.settings.lambda_0),
                                         self._locs, eig, dcol, mcol, dloc, mloc)
             else:  # margins, certified radii and box scale in one compiled call
-                mult = CK.tick_kernel(q, *self._tick_args, eig, dcol, mcol, dloc, mloc, radius,
+                mult = BC.tick_kernel(q, *self._tick_args, eig, dcol, mcol, dloc, mloc, radius,
                                       _NO_LAMPRIME, box)
         except Exception as exc:  # noqa: BLE001 - LinAlgError, numba SystemError, ...
             raise _kernel_error(exc) from None
@@ -445,7 +445,7 @@ class MarginModel:
                                        self._locs, eig, dcol, mcol, dloc, mloc, mult)
             else:
                 radius, box = np.empty((n_cfg, E)), np.empty((n_cfg, 4))
-                CK.tick_batch_kernel(qs, *self._tick_args, eig, dcol, mcol, dloc, mloc, radius,
+                BC.tick_batch_kernel(qs, *self._tick_args, eig, dcol, mcol, dloc, mloc, radius,
                                      np.empty((n_cfg, 0)), box, mult)
         except Exception as exc:  # noqa: BLE001
             raise _kernel_error(exc) from None
@@ -465,12 +465,14 @@ class MarginModel:
         return BatchMargins(self, self._values(raw), eig)
 
     def witness(self, q: Iterable[float]):
-        """The witness search of CERTIFIED.md §4 at q (``Witness`` or None: no point of the
-        box found inside the region) - about 0.1 ms, so not part of a tick."""
+        """The witness search of CERTIFIED.md §4 at q - about 0.1-0.3 ms, so not part of a
+        tick: a ``Witness`` with ``inside`` (a point of the stated box inside the region: the
+        box is unsafe), else the smallest-scale point inside the region found within
+        certified.UNSAFE_FACTOR times the box (``scale`` = s_u > 1, issue 17 §2), else None."""
         if self.certifier is None:
             return None
         res = self.certifier.evaluate(q, exact=False, witness=True)
-        return res.witness
+        return res.witness if res.witness is not None else res.unsafe_witness
 
     def lambda_min(self, q: np.ndarray) -> float:
         """lambda_min of J J^T alone at q (no derivatives)."""

@@ -1,0 +1,267 @@
+"""The box certificate by congruence (issue 17 §2, docs/certified.md "The box by congruence").
+
+Bounds C and D' (CERTIFIED.md §2) certify the box through Weyl's inequality on the norm of the
+whole perturbation M = J(theta + delta) - J(theta): every element's ||D_e|| counts in full,
+also the (many) elements that mostly rotate parts of the chain. This certificate works with
+the matrix itself and keeps each element's direction.
+
+Derivation. J0 = J(theta) (selected rows, reference coordinates), G0 = J0 J0^T = X Lam X^T,
+A0 = G0 - lambda_0 I (positive definite when lambda_1 > lambda_0). For delta in the box
+|delta_e| <= s w_e, J(delta) = J0 + M, M = sum_e delta_e D_e + R (D_e = dJ/de at theta, eq. 12,
+15 with the sign erratum of NOTES.md; R the Taylor remainder), and
+
+    G(delta) - lambda_0 I = A0 + J0 M^T + M J0^T + M M^T  >=  A0 + J0 M^T + M J0^T
+
+(M M^T is positive semi-definite). With the congruence C = diag(d) X^T, d_k = (lambda_k -
+lambda_0)^(-1/2), C A0 C^T = I, so lambda_min(G(delta)) > lambda_0 whenever
+
+    I + sum_e delta_e T_e + C (J0 R^T + R J0^T) C^T  is positive definite,
+    T_e = C S_e C^T,  S_e = D_e J0^T + J0 D_e^T.
+
+Linear part: for a non-negative matrix the spectral norm is monotone in its entries, so
+||sum_e delta_e T_e||_2 <= || |sum_e delta_e T_e| ||_2 <= s ||W||_2, W = sum_e w_e |T_e|
+(entrywise absolute values). Its (1, 1) entry is sum_e w_e |lambda'_e| / (lambda_1 -
+lambda_0) (eq. 11, 14): the first-order term keeps each element's own direction instead of
+||D_e||. Remainder: ||C J0||_2 = max_k sqrt(lambda_k) d_k, ||C||_2 = d_1 and ||R||_2 <=
+||R||_F <= 1/2 s^2 w^T N(s) w <= 1/2 s^2 (b0 + s b1) (constants.py, CERTIFIED.md §3), so
+||C (J0 R^T + R J0^T) C^T||_2 <= s^2 (b0 + s b1) max_k(sqrt(lambda_k) d_k) d_1. The box of scale
+s is certified when
+
+    f(s) = s ||W||_2 + s^2 (b0 + s b1) max_k(sqrt(lambda_k) d_k) d_1 < 1,
+
+f increases with s, and the largest such s is found by bisection (then times SHRINK).
+
+D_e J0^T in O(1) per element from the suffix Gram sums G_k = sum_{c>=k} xi^_c xi^_c^T
+(certified_kernels._suffixes): spatial D_e J0^T = ad(eps_e) G_k; end effector D_e J0^T =
+U_e G_0 + ad(eps^_e) G_k (certified_kernels' module docstring; for a translation element
+omega = 0 and the same formula gives U_e (G_0 - G_k)), ad(eps) = [[hat(omega), hat(nu)],
+[0, hat(omega)]], U_e = [[0, -hat(nu^)], [0, 0]], k the first column e moves.
+
+Rounding: lambda_k - lambda_0 is reduced by SAFETY max(1, lambda_max) (the eigensolver's
+backward error, as certified_kernels does), ||W|| is enlarged by a relative 1e-10 and the
+result multiplied by SHRINK. Repeated eigenvalues need no special case: nothing here
+differentiates an eigenvector.
+"""
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from singularity_monitor.core import certified_kernels as CK
+from singularity_monitor.core import kinematics as K
+
+_jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+#: Bisection steps on f(s) < 1 (the bracket [0, 1 / ||W||] shrinks to 2^-60 of its width).
+BISECT_STEPS = 60
+#: Relative enlargement of ||W||_2 against the rounding of the H_e sums and of eigvalsh.
+ROUND_W = 1e-10
+#: Rounding of the computed singular basis: ||X^T J0 V - Sigma|| <= ROUND_SVD max(1, lambda_max)
+#: / sigma_1 (eigh's backward error is a few eps ||G0||; this allows 10^4 eps).
+ROUND_SVD = 1e-12
+
+
+@_jit
+def congruence_scale(lam: np.ndarray, xe: np.ndarray, lam0: float, safety: float,
+                     tw: np.ndarray, kk: np.ndarray, Gs: np.ndarray, reference: int,
+                     weights: np.ndarray, cannot: np.ndarray, b0: float, b1: float) -> float:
+    """The largest certified scale s of the box |delta_e| <= s w_e (module docstring).
+
+    lam (r,), xe (6, r): the eigen-decomposition of G0 (xe zero on unselected rows); tw (E, 6)
+    the elements' reference twists, kk (E,) the first column each moves, Gs (m + 1, 6, 6) the
+    suffix Grams of J0 in reference coordinates. 0 when sigma_1 - sqrt(lambda_0) is not
+    positive after the rounding allowance; inf when nothing in the box changes J."""
+    r = lam.shape[0]
+    E = tw.shape[0]
+    m1 = Gs.shape[0]
+    sq0 = math.sqrt(lam0)
+    sig = np.empty(r)
+    ee = np.empty(r)
+    for k in range(r):
+        sig[k] = math.sqrt(max(lam[k] - safety, 0.0))
+        gap = sig[k] - sq0
+        if gap <= 0.0:
+            return 0.0
+        ee[k] = 1.0 / math.sqrt(gap)
+    # GX[k] = G_k X (6, r) for every suffix, shared by the elements that start there
+    GX = np.zeros((m1, 6, r))
+    for k in range(m1):
+        for i in range(6):
+            for j in range(r):
+                v = 0.0
+                for t in range(6):
+                    v += Gs[k, i, t] * xe[t, j]
+                GX[k, i, j] = v
+    W = np.zeros((r, r))
+    Z = np.empty((6, r))
+    active = False
+    for e in range(E):
+        we = weights[e]
+        if we <= 0.0 or cannot[e]:
+            continue
+        active = True
+        v0, v1, v2, w0, w1, w2 = tw[e, 0], tw[e, 1], tw[e, 2], tw[e, 3], tw[e, 4], tw[e, 5]
+        k = kk[e]
+        # Z = D_e J0^T X = ad(eps) G_k X (+ U_e G_0 X)
+        for j in range(r):
+            a0, a1, a2 = GX[k, 0, j], GX[k, 1, j], GX[k, 2, j]
+            c0, c1, c2 = GX[k, 3, j], GX[k, 4, j], GX[k, 5, j]
+            Z[0, j] = w1 * a2 - w2 * a1 + v1 * c2 - v2 * c1
+            Z[1, j] = w2 * a0 - w0 * a2 + v2 * c0 - v0 * c2
+            Z[2, j] = w0 * a1 - w1 * a0 + v0 * c1 - v1 * c0
+            Z[3, j] = w1 * c2 - w2 * c1
+            Z[4, j] = w2 * c0 - w0 * c2
+            Z[5, j] = w0 * c1 - w1 * c0
+            if reference == 1:
+                g0, g1, g2 = GX[0, 3, j], GX[0, 4, j], GX[0, 5, j]
+                Z[0, j] -= v1 * g2 - v2 * g1
+                Z[1, j] -= v2 * g0 - v0 * g2
+                Z[2, j] -= v0 * g1 - v1 * g0
+        # Q = X^T Z = X^T D_e V Sigma; H_e = E sym(Q Sigma^-1) E; W += w_e |H_e|
+        for i in range(r):
+            for j in range(i, r):
+                qij = 0.0
+                qji = 0.0
+                for t in range(6):
+                    qij += xe[t, i] * Z[t, j]
+                    qji += xe[t, j] * Z[t, i]
+                v = we * 0.5 * abs(qij / sig[j] + qji / sig[i]) * ee[i] * ee[j]
+                W[i, j] += v
+                if j != i:
+                    W[j, i] += v
+    if not active:
+        return math.inf
+    lw = np.linalg.eigvalsh(W)[r - 1] * (1.0 + ROUND_W)
+    e1 = ee[0] * ee[0]  # the largest e_k^2: sigma_1 is the smallest singular value
+    c = 0.5 * e1 * (1.0 + ROUND_W)
+    # X, Sigma are computed: X^T J0 V = Sigma up to about eps lambda_max / sigma_1 per entry
+    base = ROUND_SVD * max(1.0, lam[r - 1]) / sig[0] * e1
+    if base >= 1.0:
+        return 0.0
+    if lw <= 0.0 and b0 == 0.0 and b1 == 0.0:
+        return math.inf
+    hi = (1.0 - base) / lw if lw > 0.0 else math.inf
+    if not math.isfinite(hi):  # no linear term: the remainder alone
+        hi = 1.0
+        while hi * hi * (b0 + hi * b1) * c + base < 1.0:
+            hi *= 2.0
+    lo = 0.0
+    for _ in range(BISECT_STEPS):
+        s = 0.5 * (lo + hi)
+        if s * lw + s * s * (b0 + s * b1) * c + base < 1.0:
+            lo = s
+        else:
+            hi = s
+    return lo * CK.SHRINK
+
+
+@_jit
+def box_scale_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
+                     prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
+                     lam0: float, locs: np.ndarray, cert: np.ndarray) -> float:
+    """The congruence box scale at q from certified_kernels.tick_kernel's static arguments
+    (cert packed by certified_kernels.pack_certified). NaN where the box constants do not
+    apply (cert's status, or a prismatic joint beyond its limits), inf with lambda_0 <= 0
+    (the region is empty), 0 inside the region."""
+    m = q.shape[0]
+    E = m + 6 * locs.shape[0]
+    b0, b1, box_static = cert[0], cert[1], int(cert[2])
+    weights = cert[3:3 + E]
+    cannot = cert[3 + E:3 + 2 * E] != 0.0
+    limit = cert[3 + 2 * E:3 + 2 * E + m]
+    if lam0 <= 0.0:
+        return math.inf
+    if box_static != CK.BOX_OK:
+        return math.nan
+    for c in range(m):
+        if prismatic[c] and abs(q[c]) > limit[c]:
+            return math.nan
+    nr = rows.shape[0]
+    jac = np.empty((6, m))
+    frames = np.empty((m + 1, 4, 4))
+    tip = np.empty((4, 4))
+    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
+    p = np.empty(3)
+    for i in range(3):
+        p[i] = tip[i, 3]
+    jh = np.empty((6, m))
+    CK._to_reference(jac, p, reference, jh)
+    lam = np.empty(nr)
+    xe = np.empty((6, nr))
+    CK._eigen(jh, rows, lam, xe)
+    safety = CK.SAFETY * max(1.0, abs(lam[nr - 1]))
+    if lam[0] - lam0 - safety <= 0.0:
+        return 0.0
+    S = np.empty((m + 1, 6))
+    Gs = np.empty((m + 1, 6, 6))
+    A = np.empty((m + 1, 3))
+    x0 = np.empty(6)
+    for i in range(6):
+        x0[i] = xe[i, 0]
+    CK._suffixes(jh, x0, S, Gs, A)
+    tw = np.empty((E, 6))
+    kk = np.empty(E, dtype=np.int64)
+    CK._element_twists(jac, frames, locs, p, reference, tw, kk)
+    return congruence_scale(lam, xe, lam0, safety, tw, kk, Gs, reference, weights, cannot,
+                            b0, b1)
+
+
+@_jit
+def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
+                prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
+                lam0: float, locs: np.ndarray, cert: np.ndarray, eig_out: np.ndarray,
+                dcol: np.ndarray, mcol: np.ndarray, dloc: np.ndarray, mloc: np.ndarray,
+                radius: np.ndarray, lamprime: np.ndarray, box: np.ndarray) -> int:
+    """certified_kernels.tick_kernel (same arguments and outputs) with the box scale box[0]
+    raised to the congruence scale where that is larger (both certify the box). A box of 5
+    or more entries also gets the congruence scale alone in box[4]."""
+    mult = CK.tick_kernel(q, twists, frames0, tip0, prismatic, real, rows, reference, lam0,
+                          locs, cert, eig_out, dcol, mcol, dloc, mloc, radius, lamprime, box)
+    sk = box_scale_kernel(q, twists, frames0, tip0, prismatic, real, rows, reference, lam0,
+                          locs, cert)
+    if sk > box[0]:  # False for NaN: a box without constants stays NaN
+        box[0] = sk
+    if box.shape[0] > 4:
+        box[4] = sk
+    return mult
+
+
+@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
+def tick_batch_kernel(qs: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
+                      prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
+                      lam0: float, locs: np.ndarray, cert: np.ndarray, eig_out: np.ndarray,
+                      dcol: np.ndarray, mcol: np.ndarray, dloc: np.ndarray, mloc: np.ndarray,
+                      radius: np.ndarray, lamprime: np.ndarray, box: np.ndarray,
+                      mult: np.ndarray) -> None:
+    """:func:`tick_kernel` over the rows of qs (N, n); outputs gain a leading N axis."""
+    for i in nb.prange(qs.shape[0]):
+        mult[i] = tick_kernel(qs[i], twists, frames0, tip0, prismatic, real, rows, reference,
+                              lam0, locs, cert, eig_out[i], dcol[i], mcol[i], dloc[i],
+                              mloc[i], radius[i], lamprime[i], box[i])
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) these kernels now, as certified_kernels.warm_up
+    does for its own (which it also calls)."""
+    CK.warm_up()
+    twists = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0], [0.0, -0.5, 0.0, 0.0, 0.0, 1.0]])
+    frames0 = np.repeat(np.eye(4)[None], 2, axis=0)
+    frames0[1, 0, 3] = 0.5
+    tip0 = np.eye(4)
+    tip0[0, 3] = 1.0
+    prismatic = np.zeros(2, dtype=np.bool_)
+    real = np.ones(2, dtype=np.bool_)
+    rows = np.array([0, 1, 5], dtype=np.int64)
+    locs = np.array([1], dtype=np.int64)
+    E = 8
+    q = np.array([0.1, 0.7])
+    args = (twists, frames0, tip0, prismatic, real, rows, 0, 0.01, locs,
+            CK.pack_certified(np.full(E, 0.01), np.zeros(E, dtype=np.bool_), 0.1, 0.0,
+                              CK.BOX_OK, np.full(2, np.inf)))
+    tick_kernel(q, *args, np.empty(3), np.empty(2), np.empty(2), np.empty((1, 6)),
+                np.empty((1, 6)), np.empty(E), np.empty(E), np.empty(4))
+    tick_batch_kernel(q[None], *args, np.empty((1, 3)), np.empty((1, 2)), np.empty((1, 2)),
+                      np.empty((1, 1, 6)), np.empty((1, 1, 6)), np.empty((1, E)),
+                      np.empty((1, 0)), np.empty((1, 4)), np.empty(1, dtype=np.int64))
