@@ -170,6 +170,75 @@ def run_case(name: str, ref: str, args, rng: np.random.Generator, budget: int) -
     return out
 
 
+# ----------------------------------------------------------------------------------------------
+# The congruence box certificate (issue 17 §2, core/kernels/box_congruence.py) on its own
+
+
+def verify_box(args, rng: np.random.Generator) -> tuple[list[str], int]:
+    """Monte Carlo (args.box_samples in all) and the adversary inside the box certified by the
+    congruence scale alone (Certified.box_scale_k), on every arm and reference, at random
+    configurations and near the region (lambda_min < 3 lambda_0, where it is tight), against
+    the independent lambda_min. Returns (printed lines, violations)."""
+    cases = [(a, r) for a in ARMS for r in REFS]
+    budget = int(args.box_samples) // len(cases) + 1
+    lines = [f"{'arm':<10}{'reference':<14}{'samples':>12}{'viol.':>7}{'adv.viol':>9}"
+             f"{'adv box':>8}{'s_k med':>9}{'s_k/today':>10}"]
+    total = bad = 0
+    for name, ref in cases:
+        text, base, tip = arm_case(name)
+        chain = our_chain(text, base, tip)
+        ia = IndependentArm(text, base, tip, chain.locations)
+        size = float(np.linalg.norm(chain.tip[:3, 3]))
+        unc = Uncertainty(joint=args.joint, translation=args.translation * size,
+                          rotation=args.rotation)
+        cm = CertifiedModel(MarginModel(chain, MarginSettings(lambda_0=args.lambda0,
+                                                              reference=ref)), unc)
+        qs = random_configurations(chain, rng, 20 * args.box_configs)
+        lam = ia.lambda_min(qs, None, ref, "full")
+        near = qs[(lam > args.lambda0) & (lam < 3 * args.lambda0)][:args.box_configs // 2]
+        far = qs[lam >= 3 * args.lambda0][:args.box_configs - len(near)]
+        n = chain.n
+        samples = viol = adv_viol = 0
+        used: list[float] = []
+        results = [cm.evaluate(q, exact=False, witness=False) for q in np.vstack([near, far])]
+        cfgs = [(q, r) for q, r in zip(np.vstack([near, far]), results)
+                if math.isfinite(r.box_scale_k) and r.box_scale_k > 0]
+        scales = [r.box_scale_k for _, r in cfgs]
+        gains = [r.box_scale_k / max(r.box_scale_c, r.box_scale_d) for _, r in cfgs
+                 if max(r.box_scale_c, r.box_scale_d) > 0]
+        per = max(budget // max(len(cfgs), 1), 1000)
+        step = 0
+        while samples < budget and cfgs:
+            q, res = cfgs[step % len(cfgs)]
+            step += 1
+            signs = -np.sign(res.dlambda)
+            signs[signs == 0] = 1.0
+            d = box_samples(res.box_scale_k * cm.weights, n, signs, rng, vertices=per // 2,
+                            uniform=per // 2, flips=64)
+            got = ia.lambda_min_chunked(q + d[:, :n], d[:, n:], ref, "full")
+            samples += len(d)
+            viol += int((got < args.lambda0).sum())
+        for q, res in cfgs[:args.adversary]:
+            half = res.box_scale_k * cm.weights
+            signs = -np.sign(res.dlambda)
+            signs[signs == 0] = 1.0
+            starts = np.vstack([signs * half, rng.choice([-1.0, 1.0], (2, len(half))) * half])
+            val, _ = adversary(cm, q, half, starts, ia, ref)
+            adv_viol += int(val < args.lambda0)
+            used.append((res.lambda_min - val) / (res.lambda_min - args.lambda0))
+        total += samples
+        bad += viol + adv_viol
+        med = lambda v: float(np.median(v)) if len(v) else float("nan")
+        lines.append(f"{name:<10}{ref:<14}{samples:>12,}{viol:>7}{adv_viol:>9}"
+                     f"{max(used) if used else float('nan'):>8.3f}{med(scales):>9.3f}"
+                     f"{med(gains):>10.2f}")
+    lines.append(f"congruence box: Monte-Carlo samples {total:,}, violations and adversary "
+                 f"violations {bad} (must be 0); s_k med: median congruence scale; s_k/today: "
+                 "median gain over max(C, D'); adv box: largest fraction of lambda - lambda_0 "
+                 "the adversary consumed")
+    return lines, bad
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=float, default=1e7, help="Monte-Carlo samples in all")
@@ -181,9 +250,20 @@ def main() -> int:
                         help="m per m of the arm's zero-pose tip distance")
     parser.add_argument("--rotation", type=float, default=0.002, help="rad")
     parser.add_argument("--quick", action="store_true", help="1e5 samples, 60 configurations")
+    parser.add_argument("--box-samples", type=float, default=1e7,
+                        help="Monte-Carlo samples of the congruence box section in all")
+    parser.add_argument("--box-configs", type=int, default=40,
+                        help="configurations per case of the congruence box section")
+    parser.add_argument("--box-only", action="store_true",
+                        help="run the congruence box section alone")
     args = parser.parse_args()
     if args.quick:
         args.samples, args.configs, args.adversary = 1e5, 60, 3
+        args.box_samples, args.box_configs = 1e5, 8
+    if args.box_only:
+        lines, bad = verify_box(args, np.random.default_rng(1717))
+        print("\n".join(lines))
+        return 0 if bad == 0 else 1
     rng = np.random.default_rng(2026)
     cases = [(a, r) for a in ARMS for r in REFS]
     budget = int(args.samples) // len(cases) + 1
@@ -222,7 +302,10 @@ def main() -> int:
           "margin > exact, all joints / bottleneck joint; adv box / adv rad: largest fraction of "
           "lambda - lambda_0 the adversary consumed inside a certified box / a certified radius "
           "(< 1: it never reached lambda_0); cert/not/unsafe: box outcomes outside D")
-    return 0 if viol == 0 and adv == 0 else 1
+    print()
+    lines, bad = verify_box(args, np.random.default_rng(1717))
+    print("\n".join(lines))
+    return 0 if viol == 0 and adv == 0 and bad == 0 else 1
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from singularity_monitor.core.certified import OUTCOMES
+from singularity_monitor.core.certified import OUTCOMES, UNSAFE_FACTOR
 from singularity_monitor.core.elements import Element
 from singularity_monitor.core.extremes import bottleneck
 from singularity_monitor.core.schema import OutputField
@@ -165,25 +165,44 @@ def margins_status(node_name: str, task: str, hardware_id: str, elements: Sequen
 def box_status(node_name: str, hardware_id: str, model, *, latest: float | None,
                window_min: float, worst: int, ticks: int, slow, now: float,
                window_began: float | None = None) -> Status:
-    """``uncertainty box``: every stated error at once (CERTIFIED.md §4).
+    """``uncertainty box``: every stated error at once (CERTIFIED.md §4, issue 17 §2).
 
-    OK (``certified``): every tick of the window had a certified scale >= 1, i.e. lambda_min
-    >= lambda_0 is guaranteed for every combination of errors within the stated
-    uncertainties. ERROR (``unsafe``): a tick was inside the region, or the slow thread's
-    witness search found a point of the box inside it (``witness_*`` keys: the errors and
-    lambda_min there, re-evaluated with the real kinematics). WARN (``not_certified``):
-    neither. A slow result of a tick submitted before ``window_began`` (monotonic s, the
-    slow thread's clock) is ignored: a witness of the previous window makes no window unsafe.
-    Keys: ``certified_scale`` (latest), ``window_min_scale``, ``outcome``,
-    ``witness_lambda_min``, ``witness_age_s``, ``witness`` (element=error pairs), ``reason``.
+    Both ends are published: the box scaled by ``certified_scale`` is guaranteed outside the
+    region, the box scaled by ``unsafe_scale`` (s_u, the slow thread's witness search within
+    certified.UNSAFE_FACTOR = 2 times the box) has a point inside it. The level rule:
+
+    * OK (``certified``): every tick of the window had a certified scale >= 1, i.e.
+      lambda_min >= lambda_0 is guaranteed for every combination of errors within the stated
+      uncertainties.
+    * ERROR (``unsafe``): a tick was inside the region, or the witness search found a point of
+      the stated box inside it (s_u <= 1; ``witness_*`` keys: the errors and lambda_min there,
+      re-evaluated with the real kinematics).
+    * WARN (``not_certified``): not certified, and the stated box is within the factor of a
+      known unsafe point (1 < s_u <= UNSAFE_FACTOR), or no search has answered for this window
+      yet, or the box has no certificate at all (``reason``).
+    * OK (``not_certified``, said in the message): not certified, and the search found no
+      point inside the region within UNSAFE_FACTOR times the box: safe up to at least the
+      certified scale, no known danger nearby. ``outcome`` stays ``not_certified``: a user
+      who wants the guarantee alone alarms on it.
+
+    A slow result of a tick submitted before ``window_began`` (monotonic s, the slow thread's
+    clock) is ignored: a witness of the previous window makes no window unsafe.
+    Keys: ``certified_scale`` (latest), ``window_min_scale``, ``unsafe_scale``,
+    ``unsafe_factor``, ``outcome``, ``witness_lambda_min``, ``witness_age_s``, ``witness``
+    (element=error pairs), ``reason``.
     """
     full = status_name(node_name, UNCERTAINTY_BOX)
     if slow is not None and window_began is not None and slow.submitted_at < window_began:
         slow = None  # a tick of an earlier window: it says nothing of this one
-    witness = slow.witness if slow is not None else None
-    outcome = max(worst, 2 if witness is not None else worst)
+    witness = slow.witness if slow is not None and slow.error is None else None
+    # a point beyond the stated box (scale > 1) is s_u only: not a proof that the box is unsafe
+    inside = witness is not None and bool(getattr(witness, "scale", 1.0) <= 1.0)
+    outcome = max(worst, 2 if inside else worst)
     values = [("certified_scale", "" if latest is None else fmt(latest)),
               ("window_min_scale", fmt(window_min) if ticks else ""),
+              ("unsafe_scale", fmt(getattr(witness, "scale", 1.0)) if witness is not None
+               else ""),
+              ("unsafe_factor", fmt(UNSAFE_FACTOR)),
               ("outcome", OUTCOMES[outcome] if outcome >= 0 else ""),
               ("reason", clean(model.certifier.box_reason or ""))]
     if witness is not None:
@@ -202,10 +221,18 @@ def box_status(node_name: str, hardware_id: str, model, *, latest: float | None,
         return Status(ERROR, full, f"unsafe: {why}", hardware_id, tuple(values))
     if outcome == 1:
         reason = model.certifier.box_reason
-        message = ("not certified: " + (reason if reason else
-                   f"the box is certified only up to {window_min:.3g} of the stated "
-                   "uncertainties (no witness found either)"))
-        return Status(WARN, full, message, hardware_id, tuple(values))
+        if reason:
+            return Status(WARN, full, "not certified: " + reason, hardware_id, tuple(values))
+        head = f"not certified: safe up to >= {window_min:.3g} of the stated uncertainties"
+        if witness is not None:
+            return Status(WARN, full, f"{head}, unsafe at {witness.scale:.3g} (a point of the "
+                          f"box scaled by {witness.scale:.3g} is inside the region, within "
+                          f"{UNSAFE_FACTOR:g}x)", hardware_id, tuple(values))
+        if slow is None or slow.error is not None:
+            return Status(WARN, full, f"{head}; no witness search has answered for this "
+                          "window", hardware_id, tuple(values))
+        return Status(OK, full, f"{head}; no point inside the region found within "
+                      f"{UNSAFE_FACTOR:g}x the stated box", hardware_id, tuple(values))
     if not np.any(model.certifier.weights > 0):
         return Status(OK, full, "no uncertainty stated (joint_uncertainty, "
                       "translation_uncertainty, rotation_uncertainty)", hardware_id,
