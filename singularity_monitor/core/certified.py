@@ -35,10 +35,14 @@ Per element, three numbers (all in the element's unit):
 For the uncertainty box (every joint by up to ``joint``, every t* by ``translation``, every r* by
 ``rotation``, all at once): ``box_scale`` = the largest certified s (the box scaled by s is
 guaranteed outside the region; s >= 1: the configured uncertainty is safe; inf when the box is
-empty), NaN with ``box_reason`` when no certificate can be given (an unlimited prismatic joint,
-or a prismatic joint beyond its limits); ``outcome`` = "certified" (s >= 1), "unsafe" (a witness:
-a point of the box, re-evaluated with the real kinematics, with lambda_min < lambda_0) or
-"not_certified" (neither); ``witness`` = None or :class:`Witness`.
+empty): the max of bounds C, D' and the congruence certificate (``box_scale_k``,
+:mod:`singularity_monitor.core.kernels.box_congruence`, issue 17 §2), NaN with ``box_reason``
+when no certificate can be given (an unlimited prismatic joint, or a prismatic joint beyond its
+limits); ``outcome`` = "certified" (s >= 1), "unsafe" (a witness: a point of the box,
+re-evaluated with the real kinematics, with lambda_min < lambda_0) or "not_certified"
+(neither); ``witness`` = None or :class:`Witness`; ``unsafe_scale`` = s_u, the smallest scale
+with a known point inside the region (:meth:`CertifiedModel.unsafe_scale`, searched within
+UNSAFE_FACTOR times the box when not certified), with ``unsafe_witness``.
 
 Batch (:class:`BatchCertified`, ``evaluate_batch(qs, witness=True, keep_witness=False,
 first_order=False)``): ``radius`` (N, E), ``box_scale`` (N,), ``outcome`` (N,) codes (0
@@ -48,9 +52,10 @@ box status (N,), lambda_min, and with ``first_order=True`` the first-order margi
 (N, E); with ``keep_witness=True`` the witness points (N, E). Exact margins in batch:
 ``exact_batch`` (a loop, about 1 ms per configuration).
 
-Kernels (for a tick that wants one call): ``certified_kernels.tick_kernel(q, *cm.tick_args(),
-eig, dcol, mcol, dloc, mloc, radius, lamprime, box)`` writes exactly ``margins_kernel``'s
-outputs (bit for bit) plus the radii and box = [scale, scale_C, scale_D', status];
+Kernels (for a tick that wants one call): ``kernels.box_congruence.tick_kernel(q,
+*cm.tick_args(), eig, dcol, mcol, dloc, mloc, radius, lamprime, box)`` writes exactly
+``margins_kernel``'s outputs (bit for bit) plus the radii and box = [scale, scale_C, scale_D',
+status(, scale_congruence)] (certified_kernels.tick_kernel, then the congruence scale);
 ``tick_batch_kernel`` over rows; ``warm_up()`` compiles them.
 
 Nothing here imports ROS; bad input raises :class:`~singularity_monitor.errors.ModelError` or

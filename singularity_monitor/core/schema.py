@@ -159,7 +159,8 @@ FIELDS: tuple[OutputField, ...] = (
         "certified_scale", Scope.TICK, "largest scale s of the configured uncertainty box "
         "(every joint, translation and rotation error at once) that is certified outside the "
         "region: s >= 1 guarantees it for every combination of errors within the stated "
-        "uncertainties (CERTIFIED.md §2, bounds C and D'); inf with no uncertainty configured, "
+        "uncertainties (the largest of CERTIFIED.md §2's bounds C and D' and the congruence "
+        "certificate of docs/certified.md, issue 17); inf with no uncertainty configured, "
         "NaN when no certificate can be given (a prismatic joint without limits)", "1",
         lambda raw: _present(raw.box, "box")[:, 0], label="certified box scale s",
         status_key="certified_scale", topic_slot=None, reduce="min", needs="certified"),
