@@ -108,8 +108,9 @@ def _message_index_after_a_middle_chunk(bag: Path) -> tuple[Path, int]:
 @pytest.fixture(scope="module")
 def split_bag(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("split")
-    # 30 s outside the singular region: with 0.01 rad per joint the box is certified at 1159
-    # ticks, not at the other 1841
+    # 30 s outside the singular region: with 0.03 rad per joint the box is certified at some
+    # ticks, not at the others (0.01 rad, certified at 1159 of 3000 ticks by bounds C and D'
+    # alone, is certified at all of them with the congruence certificate of issue 17)
     return joint_states_bag(d / "arm", pr2_arm_text(), PR2_JOINTS, 3000, pr2_q(),
                             period_ns=10_000_000, chunk_size=8192)
 
@@ -165,7 +166,7 @@ def test_certified_box_outcomes_per_bag_and_in_the_fleet_row(split_bag, tmp_path
 
     from singularity_monitor.commands.main import main
 
-    args = ["--joint-uncertainty", "0.01"]
+    args = ["--joint-uncertainty", "0.03"]
     ref_dir = tmp_path / "ref"
     assert main(["replay", str(split_bag), "--out", str(ref_dir), "--no-plots", *args]) == 0
     ref = json.loads((ref_dir / "summary.json").read_text())
@@ -179,7 +180,7 @@ def test_certified_box_outcomes_per_bag_and_in_the_fleet_row(split_bag, tmp_path
     assert box["stated"] is True and box["outcome_counts"] == counts
     assert box["min_certified_scale"] == float(scale.min()) and not np.isnan(scale).any()
     assert box["min_at_tick"] == int(np.argmin(scale))
-    assert ref["uncertainty"]["joint"] == 0.01 and ref["uncertainty"]["translation"] is None
+    assert ref["uncertainty"]["joint"] == 0.03 and ref["uncertainty"]["translation"] is None
 
     out = tmp_path / "fleet"
     plan, res = run_bag(str(split_bag), out, options(["--max-ticks", "500", *args]))
