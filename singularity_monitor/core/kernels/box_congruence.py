@@ -96,6 +96,13 @@ def congruence_scale(lam: np.ndarray, xe: np.ndarray, lam0: float, safety: float
                 GX[k, i, j] = v
     W = np.zeros((r, r))
     Z = np.empty((6, r))
+    Q = np.empty((r, r))
+    inv_sig = np.empty(r)
+    half_ee = np.empty((r, r))
+    for i in range(r):
+        inv_sig[i] = 1.0 / sig[i]
+        for j in range(r):
+            half_ee[i, j] = 0.5 * ee[i] * ee[j]
     active = False
     for e in range(E):
         we = weights[e]
@@ -119,15 +126,16 @@ def congruence_scale(lam: np.ndarray, xe: np.ndarray, lam0: float, safety: float
                 Z[0, j] -= v1 * g2 - v2 * g1
                 Z[1, j] -= v2 * g0 - v0 * g2
                 Z[2, j] -= v0 * g1 - v1 * g0
-        # Q = X^T Z = X^T D_e V Sigma; H_e = E sym(Q Sigma^-1) E; W += w_e |H_e|
+        # Q = X^T Z = X^T D_e V Sigma (once, r x r); H_e = E sym(Q Sigma^-1) E; W += w_e |H_e|
+        for i in range(r):
+            for j in range(r):
+                v = 0.0
+                for t in range(6):
+                    v += xe[t, i] * Z[t, j]
+                Q[i, j] = v * inv_sig[j]
         for i in range(r):
             for j in range(i, r):
-                qij = 0.0
-                qji = 0.0
-                for t in range(6):
-                    qij += xe[t, i] * Z[t, j]
-                    qji += xe[t, j] * Z[t, i]
-                v = we * 0.5 * abs(qij / sig[j] + qji / sig[i]) * ee[i] * ee[j]
+                v = we * abs(Q[i, j] + Q[j, i]) * half_ee[i, j]
                 W[i, j] += v
                 if j != i:
                     W[j, i] += v
