@@ -18,7 +18,7 @@ or "m" (prismatic, t*).
 Per element, three numbers (all in the element's unit):
 
 * ``first_order``: the paper's estimate (eq. 9, 14), exactly ``MarginModel.evaluate``'s margins.
-* ``exact`` (CERTIFIED.md §1): the smallest |delta| > 0 at which lambda_min(J J^T) = lambda_0
+* ``exact`` (docs/derivation.md §1): the smallest |delta| > 0 at which lambda_min(J J^T) = lambda_0
   moving that element alone, searched both ways within +-pi (rotations) or
   +-``translation_range`` (translations, prismatic joints), by certified stepping polished to
   1e-10. ``inf`` = not reached within the range (``exact_not_reached`` is set); 0 = already
@@ -35,10 +35,14 @@ Per element, three numbers (all in the element's unit):
 For the uncertainty box (every joint by up to ``joint``, every t* by ``translation``, every r* by
 ``rotation``, all at once): ``box_scale`` = the largest certified s (the box scaled by s is
 guaranteed outside the region; s >= 1: the configured uncertainty is safe; inf when the box is
-empty), NaN with ``box_reason`` when no certificate can be given (an unlimited prismatic joint,
-or a prismatic joint beyond its limits); ``outcome`` = "certified" (s >= 1), "unsafe" (a witness:
-a point of the box, re-evaluated with the real kinematics, with lambda_min < lambda_0) or
-"not_certified" (neither); ``witness`` = None or :class:`Witness`.
+empty): the max of bounds C, D' and the congruence certificate (``box_scale_k``,
+:mod:`singularity_monitor.core.kernels.box_congruence`, issue 17 §2), NaN with ``box_reason``
+when no certificate can be given (an unlimited prismatic joint, or a prismatic joint beyond its
+limits); ``outcome`` = "certified" (s >= 1), "unsafe" (a witness: a point of the box,
+re-evaluated with the real kinematics, with lambda_min < lambda_0) or "not_certified"
+(neither); ``witness`` = None or :class:`Witness`; ``unsafe_scale`` = s_u, the smallest scale
+with a known point inside the region (:meth:`CertifiedModel.unsafe_scale`, searched within
+UNSAFE_FACTOR times the box when not certified), with ``unsafe_witness``.
 
 Batch (:class:`BatchCertified`, ``evaluate_batch(qs, witness=True, keep_witness=False,
 first_order=False)``): ``radius`` (N, E), ``box_scale`` (N,), ``outcome`` (N,) codes (0
@@ -48,9 +52,10 @@ box status (N,), lambda_min, and with ``first_order=True`` the first-order margi
 (N, E); with ``keep_witness=True`` the witness points (N, E). Exact margins in batch:
 ``exact_batch`` (a loop, about 1 ms per configuration).
 
-Kernels (for a tick that wants one call): ``kernels.tick.tick_kernel(q, *cm.tick_args(),
-eig, dcol, mcol, dloc, mloc, radius, lamprime, box)`` writes exactly ``margins_kernel``'s
-outputs (bit for bit) plus the radii and box = [scale, scale_C, scale_D', status];
+Kernels (for a tick that wants one call): ``kernels.box_congruence.tick_kernel(q,
+*cm.tick_args(), eig, dcol, mcol, dloc, mloc, radius, lamprime, box)`` writes exactly
+``margins_kernel``'s outputs (bit for bit) plus the radii and box = [scale, scale_C, scale_D',
+status(, scale_congruence)] (kernels.tick.tick_kernel, then the congruence scale);
 ``tick_batch_kernel`` over rows; ``warm_up()`` compiles them.
 
 Nothing here imports ROS; bad input raises :class:`~singularity_monitor.errors.ModelError` or
@@ -67,6 +72,7 @@ import numpy as np
 
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core.constants import ChainConstants, chain_constants
+from singularity_monitor.core.kernels import box_congruence
 from singularity_monitor.core.kernels.common import (
     BOX_NO_CONSTANTS,
     BOX_OK,
@@ -77,8 +83,12 @@ from singularity_monitor.core.kernels.common import (
     UNSAFE,
 )
 from singularity_monitor.core.kernels.radii import pack_certified
-from singularity_monitor.core.kernels.tick import element_kernel, tick_batch_kernel, tick_kernel
-from singularity_monitor.core.kernels.witness import witness_batch_kernel, witness_kernel
+from singularity_monitor.core.kernels.tick import element_kernel
+from singularity_monitor.core.kernels.witness import (
+    aug_lambda,
+    witness_batch_kernel,
+    witness_kernel,
+)
 from singularity_monitor.errors import KinematicsError, ModelError
 
 if TYPE_CHECKING:  # margins and exact import this module at run time
@@ -88,7 +98,7 @@ if TYPE_CHECKING:  # margins and exact import this module at run time
 __all__ = ["BatchCertified", "Certified", "CertifiedModel", "ExactResult", "OUTCOMES",
            "Uncertainty", "Witness", "EXACT_MAXIT", "EXACT_TOL", "WITNESS_STEPS", "box_outcome"]
 
-#: Outcome names by code (CERTIFIED.md §4): OUTCOMES[box_outcome(...)] - the one list every
+#: Outcome names by code (docs/derivation.md §4): OUTCOMES[box_outcome(...)] - the one list every
 #: consumer (analyze, validate, the monitor's diagnostics) names them from.
 OUTCOMES = ("certified", "not_certified", "unsafe")
 #: Exact margins are polished to this width of the bracket around the first crossing (rad or m).
@@ -97,17 +107,28 @@ EXACT_TOL = 1e-10
 EXACT_MAXIT = 20000
 #: Projected-gradient steps of the witness search after the first-order worst corner.
 WITNESS_STEPS = 6
+#: The unsafe-scale search (issue 17 §2) looks for a witness within this many times the stated
+#: box; the box status is WARN when it finds one there (live/diagnostics.box_status).
+UNSAFE_FACTOR = 2.0
+#: Bisection steps that move a witness towards the box centre along its ray (smaller s_u).
+UNSAFE_SHRINK_STEPS = 12
 
 _BOX_REASONS = {
     BOX_OUTSIDE_LIMITS: "a prismatic joint is beyond its position limits, which the box "
-                           "constants (CERTIFIED.md §3) assume",
+                           "constants (docs/derivation.md §3) assume",
 }
 _EXACT_STATUS = ("found", "not_reached", "inside", "unresolved", "touch")
 _EMPTY = np.empty(0)
 
 
+#: The static arguments of the tick kernels after q: twists, frames0, tip0, prismatic, real,
+#: rows, reference, lambda_0, locations, the packed certificate data.
+TickArgs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int,
+                 float, np.ndarray, np.ndarray]
+
+
 def box_outcome(lambda_min, lambda_0: float, scale):
-    """The box's outcome code (CERTIFIED.md §4) from lambda_min and the certified scale, for
+    """The box's outcome code (docs/derivation.md §4) from lambda_min and the certified scale, for
     one configuration (0-d result) or many (arrays): UNSAFE where the nominal configuration
     is inside the region (a point of every box), else CERTIFIED where scale >= 1, else
     NOT_CERTIFIED (a NaN scale too). The one rule: a witness search (CertifiedModel) can
@@ -189,16 +210,24 @@ class Witness:
     joints: np.ndarray          # (n,) joint errors, rad or m
     virtual_joints: np.ndarray  # (6 L,) virtual-joint errors in MarginModel.virtual_names order
     lambda_min: float
+    #: the point's own box scale max_e |delta_e| / w_e: <= 1 inside the stated box (unsafe),
+    #: above 1 a point of a larger box (s_u, issue 17 §2: the stated box is not proven unsafe)
+    scale: float = 1.0
+
+    @property
+    def inside(self) -> bool:
+        """A point of the stated box (the box is unsafe)."""
+        return bool(self.scale <= 1.0)
 
     def to_dict(self) -> dict:
         return {"joints": [float(v) for v in self.joints],
                 "virtual_joints": [float(v) for v in self.virtual_joints],
-                "lambda_min": float(self.lambda_min)}
+                "lambda_min": float(self.lambda_min), "scale": float(self.scale)}
 
 
 @dataclass(frozen=True)
 class ExactResult:
-    """Exact single-error margins (CERTIFIED.md §1) of every element."""
+    """Exact single-error margins (docs/derivation.md §1) of every element."""
 
     plus: np.ndarray          # (E,) smallest delta > 0 reaching lambda_0 along +e
     minus: np.ndarray         # (E,) smallest |delta| along -e
@@ -239,6 +268,12 @@ class Certified:
     box_reason: str | None
     outcome: str
     witness: Witness | None
+    #: the congruence certificate alone (kernels/box_congruence.py; box_scale is the max of
+    #: it, C and D'); s_u: the smallest scale with a known witness (inf: none found within
+    #: UNSAFE_FACTOR, NaN: not searched) and that witness
+    box_scale_k: float = math.nan
+    unsafe_scale: float = math.nan
+    unsafe_witness: Witness | None = None
 
     @property
     def singular(self) -> bool:
@@ -250,6 +285,7 @@ class Certified:
         ex = self.exact
         out: dict[str, Any] = {"elements": [], "box": {
             "certified_scale": num(self.box_scale),
+            "unsafe_scale": num(self.unsafe_scale),
             "outcome": self.outcome,
             "witness": None if self.witness is None else self.witness.to_dict(),
             "reason": self.box_reason}}
@@ -287,7 +323,7 @@ class CertifiedModel:
     Static facts: ``names``, ``units``, ``weights`` (E,), ``cannot_change`` (E,) bool,
     ``reasons`` (E,) (None, or why an element's global constants are unbounded - the
     single-element radii never need them, see kernels.element_terms.element), ``box_reason``
-    (None, or why the box has no certificate), ``constants`` (CERTIFIED.md §3).
+    (None, or why the box has no certificate), ``constants`` (docs/derivation.md §3).
     """
 
     model: MarginModel
@@ -351,8 +387,9 @@ class CertifiedModel:
             raise ModelError("joint positions contain NaN or inf")
         return q
 
-    def tick_args(self) -> tuple:
-        """The static arguments of kernels.tick.tick_kernel after q."""
+    def tick_args(self) -> TickArgs:
+        """The static arguments of kernels.tick.tick_kernel (and of
+        kernels.box_congruence.tick_kernel, which the models call) after q."""
         twists, frames0, tip0, prismatic, real = self._arrays
         cert = pack_certified(self._w, self.cannot_change, self.b0, self.b1,
                                  self._box_static, self._limit)
@@ -386,10 +423,10 @@ class CertifiedModel:
         q = self._check(np.asarray(q, dtype=np.float64).reshape(-1))
         nr, m, nl, E = len(self._rows), self.n, len(self._locs), self.size
         # one buffer, viewed as the kernel's outputs: no concatenation afterwards
-        buf = np.empty(nr + 3 * E + 4)
+        buf = np.empty(nr + 3 * E + 5)
         eig, dl, fo = buf[:nr], buf[nr:nr + E], buf[nr + E:nr + 2 * E]
         radius, box = buf[nr + 2 * E:nr + 3 * E], buf[nr + 3 * E:]
-        mult = tick_kernel(q, *self._tick, eig, dl[:m], fo[:m],
+        mult = box_congruence.tick_kernel(q, *self._tick, eig, dl[:m], fo[:m],
                               dl[m:].reshape(nl, 6), fo[m:].reshape(nl, 6), radius, _EMPTY,
                               box)
         if not math.isfinite(eig[0]) or np.isnan(radius).any():
@@ -399,24 +436,27 @@ class CertifiedModel:
         self._to_physical(radius, fo, dl)
         status = int(box[3])
         scale = float(box[0])
-        wit = None
+        wit = unsafe = None
+        s_u = math.nan
         code = int(box_outcome(eig[0], self.lambda_0, scale))
         outcome = OUTCOMES[code]
         if code == UNSAFE:
-            wit = Witness(np.zeros(m), np.zeros(6 * nl), float(eig[0]))
+            wit = unsafe = Witness(np.zeros(m), np.zeros(6 * nl), float(eig[0]), 0.0)
+            s_u = 0.0
             # (delta = 0 is a point of every box: the nominal configuration itself)
         elif code == NOT_CERTIFIED:
             if witness and np.any(self.weights > 0):
-                wit_delta, lam_w = self.witness(q, lamprime)
-                if lam_w < self.lambda_0:
+                s_u, unsafe = self.unsafe_scale(q, lamprime)
+                if unsafe is not None and unsafe.inside:
                     outcome = "unsafe"
-                    wit = Witness(wit_delta[:m], wit_delta[m:], lam_w)
+                    wit = unsafe
         return Certified(
             lambda_min=float(eig[0]), lambda_0=self.lambda_0, eigenvalues=eig,
             repeated=mult > 1, names=self.names, units=self.units, dlambda=dl,
             first_order=fo, certified=radius, exact=self.exact(q) if exact else None,
             box_scale=scale, box_scale_c=float(box[1]), box_scale_d=float(box[2]),
-            box_reason=self._box_reason(status), outcome=outcome, witness=wit)
+            box_reason=self._box_reason(status), outcome=outcome, witness=wit,
+            box_scale_k=float(box[4]), unsafe_scale=s_u, unsafe_witness=unsafe)
 
     def _to_physical(self, *element_arrays: np.ndarray) -> None:
         """Kernel units -> physical, in place: lengths of geometry translations (radii,
@@ -432,8 +472,8 @@ class CertifiedModel:
     def witness(self, q: np.ndarray, lamprime: np.ndarray | None = None
                 ) -> tuple[np.ndarray, float]:
         """(delta (E,) in physical units, lambda_min there): the witness search of
-        CERTIFIED.md §4 at q, from the corner -sign(lamprime) w (lamprime in the kernels' units;
-        default: the first-order derivatives at q)."""
+        docs/derivation.md §4 at q, from the corner -sign(lamprime) w (lamprime in the kernels'
+        units; default: the first-order derivatives at q)."""
         q = self._check(np.asarray(q, dtype=np.float64).reshape(-1))
         if lamprime is None:
             lamprime = self.evaluate(q, exact=False, witness=False).dlambda * self._length
@@ -445,8 +485,59 @@ class CertifiedModel:
                                 int(self.witness_steps), delta)
         return delta * self._length, float(lam)
 
+    def _lambda_at(self, q: np.ndarray, delta: np.ndarray) -> float:
+        """lambda_min with the errors delta (E,, kernels' units) on the augmented chain (the
+        witness search's own evaluation: real kinematics, not a bound)."""
+        (twists, frames0, tip0, prismatic, real), col_of, joint_col = self._augmented()
+        x = np.zeros(twists.shape[0])
+        x[joint_col] = q
+        np.add.at(x, col_of, delta)
+        nr, mc = len(self._rows), twists.shape[0]
+        return float(aug_lambda(x, twists, frames0, tip0, prismatic, real, self._rows,
+                                    self._reference, self.lambda_0, np.empty(nr),
+                                    np.empty(mc), np.empty(mc)))
+
+    def unsafe_scale(self, q: np.ndarray, lamprime: np.ndarray | None = None,
+                     factor: float = UNSAFE_FACTOR) -> tuple[float, Witness | None]:
+        """(s_u, its witness): the smallest box scale at which a point inside the region is
+        known (issue 17 §2), with the witness search of docs/derivation.md §4 in the stated box,
+        then (none found) in the box scaled by ``factor``; the point found is then moved towards the
+        centre along its ray by bisection on lambda_min < lambda_0 (each step re-evaluated with
+        the real kinematics). Its scale max_e |delta_e| / w_e is s_u (<= 1: the stated box is
+        unsafe). (inf, None) when no point is found within ``factor``."""
+        q = self._check(np.asarray(q, dtype=np.float64).reshape(-1))
+        if lamprime is None:
+            lamprime = self.evaluate(q, exact=False, witness=False).dlambda * self._length
+        active = self._w > 0
+        if not active.any():
+            return math.inf, None
+        (twists, frames0, tip0, prismatic, real), col_of, joint_col = self._augmented()
+        lp = np.ascontiguousarray(lamprime, dtype=np.float64)
+        for f in (1.0, float(factor)) if factor > 1.0 else (1.0,):
+            delta = np.empty(self.size)
+            lam = witness_kernel(q, col_of, joint_col, twists, frames0, tip0, prismatic,
+                                    real, self._rows, self._reference, self.lambda_0,
+                                    self._w * f, lp, int(self.witness_steps), delta)
+            if lam < self.lambda_0:
+                break
+        else:
+            return math.inf, None
+        lo, hi = 0.0, 1.0  # lambda_min(hi delta) < lambda_0 is known
+        for _ in range(UNSAFE_SHRINK_STEPS):
+            mid = 0.5 * (lo + hi)
+            val = self._lambda_at(q, mid * delta)
+            if val < self.lambda_0:
+                hi, lam = mid, val
+            else:
+                lo = mid
+        delta = hi * delta
+        s_u = float(np.max(np.abs(delta[active]) / self._w[active]))
+        d = delta * self._length
+        m = self.n
+        return s_u, Witness(d[:m], d[m:], float(lam), s_u)
+
     def exact(self, q: Iterable[float], which: Sequence[int] | None = None) -> ExactResult:
-        """Exact margins (CERTIFIED.md §1) of every element, or of the indices in ``which``
+        """Exact margins (docs/derivation.md §1) of every element, or of the indices in ``which``
         (:class:`~singularity_monitor.core.exact.ExactSolver`, the one implementation)."""
         from singularity_monitor.core.exact import ExactSolver
 
@@ -469,7 +560,7 @@ class CertifiedModel:
         dl, fo = np.empty((N, E)), np.empty((N, E))
         radius, box = np.empty((N, E)), np.empty((N, 4))
         mult = np.empty(N, dtype=np.int64)
-        tick_batch_kernel(qs, *self._tick, eig, dl[:, :m], fo[:, :m],
+        box_congruence.tick_batch_kernel(qs, *self._tick, eig, dl[:, :m], fo[:, :m],
                              dl[:, m:].reshape(N, nl, 6), fo[:, m:].reshape(N, nl, 6), radius,
                              np.empty((N, 0)), box, mult)
         lamprime = dl.copy() if witness else dl  # the kernels' units: the corners' signs

@@ -13,7 +13,7 @@ from singularity_monitor.core.kernels.common import jit
 
 
 @jit
-def _aug_lambda(x: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
+def aug_lambda(x: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
                 prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
                 lam0: float, eig: np.ndarray, dcol: np.ndarray, mcol: np.ndarray) -> float:
     """lambda_min and its right derivative in every column of the augmented chain at x."""
@@ -55,7 +55,7 @@ def witness_kernel(q: np.ndarray, col_of: np.ndarray, joint_col: np.ndarray,
     xt = x.copy()
     for e in range(E):
         xt[col_of[e]] += cur[e]
-    best = _aug_lambda(xt, twists, frames0, tip0, prismatic, real, rows, reference, lam0, eig,
+    best = aug_lambda(xt, twists, frames0, tip0, prismatic, real, rows, reference, lam0, eig,
                        dcol, mcol)
     for e in range(E):
         delta[e] = cur[e]
@@ -79,7 +79,7 @@ def witness_kernel(q: np.ndarray, col_of: np.ndarray, joint_col: np.ndarray,
             xt[c] = x[c]
         for e in range(E):
             xt[col_of[e]] += trial[e]
-        val = _aug_lambda(xt, twists, frames0, tip0, prismatic, real, rows, reference, lam0,
+        val = aug_lambda(xt, twists, frames0, tip0, prismatic, real, rows, reference, lam0,
                           eig, dcol, mcol)
         if val < best:
             best = val
