@@ -24,4 +24,7 @@
     publish_period: 1.0       # s, /diagnostics period
     stale_timeout: 1.0        # s, inputs STALE without complete joint_states for this long
     input_lag_warning: 0.1    # s, inputs WARN when a message is processed this late (local clock)
+    tick_period: 0.01         # s, joint_states taken and evaluated in batches this often (0: every message)
+    tick_topics: newest       # newest | every: per-tick topics for the newest tick of a batch or every tick
+    skip_backlog: 0.05        # s, states later than tick_period + this are skipped (counted) for a newer one
     limit_tolerance: 0.05     # rad or m, inputs WARN for positions this far beyond a URDF limit

@@ -129,9 +129,9 @@ def test_a_wake_up_takes_a_bounded_number_of_messages(ros_context):
     done = threading.Event()
     total = 3 * MAX_TAKE
 
-    def on_message(raw, _info, burst):
-        bursts.append(burst)
-        stamps.append(deserialize_message(raw, JointState).header.stamp.sec)
+    def on_message(taken):
+        bursts.append(len(taken))
+        stamps.extend(deserialize_message(raw, JointState).header.stamp.sec for raw, _ in taken)
         if len(stamps) == total:
             done.set()
 

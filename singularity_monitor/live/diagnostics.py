@@ -21,6 +21,7 @@ Levels (same values as the ``DiagnosticStatus`` constants):
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -82,18 +83,47 @@ def status_name(node_name: str, task: str) -> str:
 
 def lambda_min_status(node_name: str, hardware_id: str, latest: float | None, lambda_0: float,
                       window_min: float, ticks: int, singular_ticks: int,
-                      tick_values: Sequence[tuple[str, str]] = ()) -> Status:
+                      tick_values: Sequence[tuple[str, str]] = (),
+                      late_s: float | None = None, late_warning: float = math.inf,
+                      skipped: int = 0) -> Status:
     """The ``lambda_min`` status: latest lambda_min, lambda_0 and the window's minimum, then
     the latest tick's other tick fields (``tick_values``: key, formatted value).
 
     ``window_min`` is the smallest lambda_min of the ``ticks`` ticks since the previous
-    publish, so a dip into D (eq. 5) between two publishes is never lost.
+    publish, so a dip into D (eq. 5) between two publishes is never lost. ``late_s``: how
+    long after its receipt the latest tick's message was evaluated (the ``late_s`` key);
+    beyond ``late_warning`` the message says the data is late and the level is at least WARN.
+    ``skipped``: complete states of the window not evaluated (the node fell behind and
+    evaluated a newer one): they are in no minimum, so the message says so and the level is
+    at least WARN (``window_min`` covers the ticks only).
     """
     name = status_name(node_name, LAMBDA_MIN)
     values = [("lambda_min", fmt(latest) if latest is not None else ""),
               ("lambda_0", fmt(lambda_0)),
               ("window_min", fmt(window_min) if ticks else ""),
               ("ticks", str(int(ticks)))] + list(tick_values)
+    if late_s is not None:
+        values.append(("late_s", fmt(late_s)))
+    status = _lambda_min_level(name, hardware_id, latest, lambda_0, window_min, ticks,
+                               singular_ticks, tuple(values))
+    if skipped:
+        values.append(("skipped", str(int(skipped))))
+    late = bool(ticks) and late_s is not None and late_s > late_warning
+    if not (late or skipped):
+        return status
+    message = status.message
+    if late:
+        message += (f"; data late: the latest tick's joint_states was evaluated {late_s:.3g} s "
+                    "after its receipt")
+    if skipped:
+        message += f"; {skipped} late states skipped (not in window_min)"
+    return Status(max(status.level, WARN) if ticks else status.level, status.name, message,
+                  hardware_id, tuple(values))
+
+
+def _lambda_min_level(name: str, hardware_id: str, latest: float | None, lambda_0: float,
+                      window_min: float, ticks: int, singular_ticks: int,
+                      values: tuple[tuple[str, str], ...]) -> Status:
     if ticks == 0:
         level, message = STALE, "no tick since the previous publish"
     elif singular_ticks:
@@ -245,6 +275,9 @@ def inputs_status(node_name: str, hardware_id: str, *, model_error: str | None,
     if lost:
         warnings.append(f"{lost} joint_states lost (sequence gaps: {health.lost_gaps}, "
                         f"reported by the middleware: {health.lost_events})")
+    if health.skipped:
+        warnings.append(f"{health.skipped} joint_states skipped: received more than "
+                        f"skip_backlog before they could be evaluated (the newest was)")
     if health.lag_max_s > lag_warning:
         warnings.append(f"input lagging: a message was processed {health.lag_max_s:.3g} s after "
                         f"it was sent (up to {health.burst_max} queued at once)")
@@ -259,7 +292,8 @@ def inputs_status(node_name: str, hardware_id: str, *, model_error: str | None,
               ("messages", str(health.messages)), ("ticks_total", str(health.ticks_total)),
               ("rejected", str(health.rejected)), ("undecodable", str(health.undecodable)),
               ("no_chain_joint", str(health.no_chain_joint)),
-              ("lost", str(lost)), ("lag_max_s", fmt(health.lag_max_s)),
+              ("lost", str(lost)), ("skipped", str(health.skipped)),
+              ("lag_max_s", fmt(health.lag_max_s)),
               ("burst_max", str(health.burst_max)), ("publishers", str(health.publishers)),
               ("missing_joints", clean(",".join(missing))),
               ("outside_limits", clean("; ".join(outside_limits)))]

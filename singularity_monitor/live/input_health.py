@@ -3,7 +3,8 @@
 Everything a publisher can do wrong is counted here, with bounded memory and bounded text:
 messages rejected (by reason, at most :data:`MAX_REASONS` distinct reasons kept), messages that
 do not decode, messages lost (gaps in the publisher's sequence numbers while one publisher is
-matched, and the middleware's message-lost events), input lag (:class:`InputLag`: how late a
+matched, and the middleware's message-lost events), complete states skipped because a newer
+one was evaluated in their place (the node's backlog rule), input lag (:class:`InputLag`: how late a
 message was processed, by the local clock only) and bursts (messages queued at one wake-up),
 positions outside the URDF limits, and failures of the margins kernel.
 """
@@ -87,6 +88,7 @@ class InputHealth:
     other_rejections: int = 0
     lost_gaps: int = 0
     lost_events: int = 0
+    skipped: int = 0  # complete states not evaluated: too late, a newer one was evaluated
     lag_max_s: float = 0.0
     burst_max: int = 0
     kernel_errors: int = 0
@@ -169,6 +171,7 @@ class InputHealth:
     def reset(self) -> None:
         self.messages = self.undecodable = self.other_rejections = self.no_chain_joint = 0
         self.lost_gaps = self.lost_events = self.burst_max = self.kernel_errors = 0
+        self.skipped = 0
         self.lag_max_s = 0.0
         self.kernel_error = None
         self.reasons.clear()

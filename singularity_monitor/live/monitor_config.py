@@ -16,6 +16,11 @@ from singularity_monitor.errors import ConfigError, ModelError
 __all__ = ["DEFAULT_NODE_NAME", "MODEL_PARAMETERS", "MonitorConfig"]
 
 DEFAULT_NODE_NAME = "singularity_monitor"
+#: s: measured in bench/bench_monitor.py (docs/monitor.md, "Batched ticks")
+DEFAULT_TICK_PERIOD = 0.01
+DEFAULT_TICK_TOPICS = "newest"
+#: s: below the 100 ms the issue allows for the age of the newest output on a starved CPU
+DEFAULT_SKIP_BACKLOG = 0.05
 #: parameters whose change rebuilds the margins model
 MODEL_PARAMETERS = ("robot_description", "base_link", "tip_link", "lambda_0", "reference",
                     "rows", "locations", "length_scale", "joint_uncertainty",
@@ -77,6 +82,22 @@ class MonitorConfig(ParamConfig):
                                      "by the local clock only, so another host's clock skew "
                                      "is no lag",
                                      unit="s", lower=0.0, lower_open=True, upper=3600.0)
+    tick_period: float = param(
+        DEFAULT_TICK_PERIOD, "the joint_states thread sleeps this long between wake-ups and "
+        "then evaluates every message that arrived meanwhile in one batch (each is still a "
+        "tick); a tick's outputs are up to this much later; 0: wake on every message",
+        unit="s", lower=0.0, upper=1.0)
+    tick_topics: str = param(
+        DEFAULT_TICK_TOPICS, "per-tick topics (~/lambda_min, ~/joint_margins, "
+        "~/geometry_margins, ~/scalars): 'newest' publishes the newest tick of each wake-up "
+        "(at most 1/tick_period per second), 'every' publishes every tick",
+        choices=("newest", "every"))
+    skip_backlog: float = param(
+        DEFAULT_SKIP_BACKLOG, "a complete joint_states state received this long (plus "
+        "tick_period) before its wake-up is not evaluated when a newer one of the same "
+        "wake-up is (counted as skipped in the inputs and lambda_min statuses): the newest "
+        "pose first when the node cannot keep up",
+        unit="s", lower=0.0, lower_open=True, upper=3600.0)
     limit_tolerance: float = param(0.05, "inputs WARN when a position is beyond its URDF limit "
                                    "by more than this", unit="rad or m", lower=0.0, upper=1e6)
 

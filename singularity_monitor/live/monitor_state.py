@@ -51,6 +51,22 @@ PRIMARY = next(f.name for f in FIELDS if f.summary)
 #: distinct joint_states name lists remembered (the cache restarts beyond that)
 NAME_LISTS_MAX = 64
 
+#: what the margins kernel may raise when it cannot give a number at a configuration
+_KERNEL_ERRORS = (SingularityMonitorError, ArithmeticError, ValueError, np.linalg.LinAlgError,
+                  SystemError)
+
+
+@dataclass(frozen=True)
+class TickBatch:
+    """What :meth:`MonitorState.on_raw_batch` made of one wake-up's messages: ``ticks`` the
+    evaluated ticks in message order, as (index of the message in the batch, margins);
+    ``skipped`` complete states not evaluated (late, not the newest); ``rejected`` the
+    reason the last refused message was refused, or None."""
+
+    ticks: list[tuple[int, Margins]]
+    skipped: int
+    rejected: str | None
+
 
 def build_model(robot: Robot, config: MonitorConfig) -> MarginModel:
     """The margins model for ``robot`` and ``config``; ValueError (UrdfError, ConfigError)
@@ -71,6 +87,7 @@ class _Window:
         self.primary = primary
         self.certified = certified
         self.ticks = self.singular_ticks = 0
+        self.skipped = 0  # complete states not evaluated (not in any minimum)
         self.lambda_min = math.inf
         self.minimum = np.full(n_elements, math.inf)
         self.minimum_outside = np.full(n_elements, math.inf)
@@ -91,12 +108,14 @@ class _Window:
         if self.certified:
             np.minimum(self.certified_min, m["certified"], out=self.certified_min)
             scale = float(m["certified_scale"])
-            if not scale >= self.scale_min:  # NaN (no certificate) is kept, it is the worst
+            # NaN (no certificate) is kept, it is the worst: a later finite scale must not
+            # replace it (``not scale >= nan`` alone would)
+            if not scale >= self.scale_min and not math.isnan(self.scale_min):
                 self.scale_min = scale
             self.outcome_worst = max(self.outcome_worst, int(m["box_outcome"]))
 
     def reset(self) -> None:
-        self.ticks = self.singular_ticks = 0
+        self.ticks = self.singular_ticks = self.skipped = 0
         self.lambda_min = math.inf
         self.minimum.fill(math.inf)
         self.minimum_outside.fill(math.inf)
@@ -130,6 +149,8 @@ class MonitorState:
         self.model_error: str | None = None
         self.latest: Margins | None = None
         self.rejected: str | None = None  # reason the latest message was rejected, or None
+        #: how late (s, local clock) the message of the latest batched tick was evaluated
+        self.latest_lag: float | None = None
         self._started = now
         self._last_tick: float | None = None
         self.health = InputHealth()
@@ -269,6 +290,96 @@ class MonitorState:
         of another publisher's joints, refused or undecodable is no gap in the sequence) and
         ``self.rejected`` is reset (no reason of an earlier message is left there)."""
         self._arrived(lag_s, seq)
+        decoded = self._decode(raw, fallback)
+        return None if decoded is None else self._merge(*decoded, now)
+
+    def on_raw_batch(self, messages: Sequence[tuple[bytes, float | None, int | None]],
+                     now: float, *, fallback: Callable[[bytes], tuple] | None = None
+                     ) -> TickBatch:
+        """The serialised joint_states messages of one wake-up, oldest first, as
+        ``(raw, lag_s, seq)``: each one is counted, decoded and merged in order exactly as
+        :meth:`on_raw_joint_state` does, and the complete states are then evaluated together
+        by :meth:`MarginModel.evaluate_batch` (lambda_min eq. 5, Theorem 1 eq. 9, Theorem 2
+        eq. 14; the batch kernel runs the per-tick kernel on every row, so the numbers are
+        bit-identical to one :meth:`MarginModel.evaluate` each). The ticks then enter the
+        window, the extremes and the input health one by one in message order: every
+        message is still one tick.
+
+        The newest pose first: a complete state received more than ``config.tick_period +
+        config.skip_backlog`` s before this call (the lag of its message) that is not the
+        newest of the batch is
+        merged (later partial messages build on it) but not evaluated, and counted in
+        ``health.skipped``; the newest complete state is always evaluated."""
+        states: list[np.ndarray] = []
+        lags: list[float | None] = []
+        index: list[int] = []
+        rejected = None
+        for k, (raw, lag_s, seq) in enumerate(messages):
+            self._arrived(lag_s, seq)
+            decoded = self._decode(raw, fallback)
+            if decoded is not None and self._merge_only(*decoded):
+                states.append(self._merger.state.copy())  # type: ignore[union-attr]
+                lags.append(lag_s)
+                index.append(k)
+            elif self.rejected is not None:
+                rejected = self.rejected
+        # the wait a tick period makes by design is no backlog
+        limit = self.config.skip_backlog + self.config.tick_period
+        keep = [j for j, lag_s in enumerate(lags)
+                if j == len(lags) - 1 or lag_s is None or lag_s <= limit]
+        self.health.skipped += len(lags) - len(keep)
+        self.window.skipped += len(lags) - len(keep)
+        ticks = []
+        last = None
+        for j, m in zip(keep, self._evaluate_all([states[j] for j in keep])):
+            if m is not None:
+                self._ticked(m, states[j], now)
+                ticks.append((index[j], m))
+                last = j
+        model = self.model
+        if last is not None and model is not None:
+            if model.certifier is not None:  # the slow thread works on the newest tick only
+                self.slow.submit(model, states[last], int(ticks[-1][1]["box_outcome"]))
+            self.latest_lag = lags[last]
+        self.rejected = rejected
+        return TickBatch(ticks, len(lags) - len(keep), rejected)
+
+    def _evaluate_all(self, states: list[np.ndarray]) -> list[Margins | None]:
+        """The margins of every state (None where the kernel could not give a number, counted
+        as a kernel failure): one batch call, or one call per state when the batch failed
+        (so one bad configuration does not cost the others their tick)."""
+        model = self.model
+        if not states or model is None:
+            return []
+        if len(states) > 1:
+            try:
+                bm = model.evaluate_batch(np.array(states))
+            except _KERNEL_ERRORS:
+                pass
+            else:
+                return [Margins(model, {k: (None if v is None else v[i])
+                                        for k, v in bm.values.items()}, bm.eigenvalues[i])
+                        for i in range(len(states))]
+        out: list[Margins | None] = []
+        for q in states:
+            try:
+                out.append(model.evaluate(q))
+            except _KERNEL_ERRORS as exc:  # the kernel could not give a number: say so, loudly
+                self.health.kernel_failed(f"margins not computed: {one_line(exc)}")
+                out.append(None)
+        return out
+
+    def _ticked(self, m: Margins, q: np.ndarray, now: float) -> None:
+        """One evaluated tick into the latest value, the window and the input health."""
+        self.latest = m
+        self.window.add(m)
+        self.health.tick(q)
+        self._last_tick = now
+
+    def _decode(self, raw: bytes, fallback: Callable[[bytes], tuple] | None
+                ) -> tuple[Sequence[str], Sequence[float]] | None:
+        """(names, positions) of one message, or None (counted: another publisher's joints,
+        refused, undecodable)."""
         try:
             _stamp, names, positions = CDR.decode_joint_state(raw, self._name_cache)
         except CDR.NoWantedName:  # another publisher's joints: skipped without parsing
@@ -289,7 +400,7 @@ class MonitorState:
                 return None
         if len(self._name_cache) > NAME_LISTS_MAX:  # bounded whatever the publishers send
             self._name_cache = CDR.NameCache(self._name_cache.wanted_names)
-        return self._merge(names, positions, now)
+        return names, positions
 
     def on_joint_state(self, names: Sequence[str], positions: Sequence[float], now: float, *,
                        lag_s: float | None = None, seq: int | None = None) -> Margins | None:
@@ -313,32 +424,33 @@ class MonitorState:
             health.lag(lag_s)
         self.rejected = None
 
-    def _merge(self, names: Sequence[str], positions: Sequence[float],
-               now: float) -> Margins | None:
-        health = self.health
+    def _merge_only(self, names: Sequence[str], positions: Sequence[float]) -> bool:
+        """Merge one message; True when it makes a tick (the merger's state is complete)."""
         merger = self._merger
         if merger is None:
-            return None
+            return False
         if len(names) > CDR.MAX_NAMES:
             self._reject(f"{len(names)} joint names, over the limit of {CDR.MAX_NAMES}")
-            return None
+            return False
         status, reason = merger.merge_one(names, positions)
         if status != JS.TICK:
             if reason is not None:
                 self._reject(reason)
+            return False
+        return True
+
+    def _merge(self, names: Sequence[str], positions: Sequence[float],
+               now: float) -> Margins | None:
+        if not self._merge_only(names, positions):
             return None
-        try:
-            m = self.model.evaluate(merger.state)
-        except (SingularityMonitorError, ArithmeticError, ValueError, np.linalg.LinAlgError,
-                SystemError) as exc:  # the kernel could not give a number: say so, loudly
-            health.kernel_failed(f"margins not computed: {one_line(exc)}")
+        merger, model = self._merger, self.model
+        m = self._evaluate_all([merger.state])[0]  # type: ignore[union-attr]
+        if m is None:
             return None
-        self.latest = m
-        self.window.add(m)
-        health.tick(merger.state)
-        if self.model.certifier is not None:
-            self.slow.submit(self.model, merger.state, int(m["box_outcome"]))
-        self._last_tick = now
+        self._ticked(m, merger.state, now)  # type: ignore[union-attr]
+        if model.certifier is not None:  # type: ignore[union-attr]
+            self.slow.submit(model, merger.state, int(m["box_outcome"]))  # type: ignore
+        self.latest_lag = None
         return m
 
     def _reject(self, reason: str) -> None:
@@ -381,7 +493,9 @@ class MonitorState:
             lam = m.lambda_min if m is not None else None
             statuses.append(D.lambda_min_status(node, hw, lam, self.config.lambda_0,
                                                 w.lambda_min, w.ticks, w.singular_ticks,
-                                                tick_values=_tick_values(model, m)))
+                                                tick_values=_tick_values(model, m),
+                                                late_s=self.latest_lag, skipped=w.skipped,
+                                                late_warning=self.config.input_lag_warning))
             slow = self.slow.result()
             if slow is not None and slow.model is not model:
                 slow = None  # computed for a model that has been replaced

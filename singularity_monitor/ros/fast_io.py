@@ -40,23 +40,29 @@ _EMPTY_JOINT_STATE = 36
 
 
 class DedicatedSubscription:
-    """``on_message(raw_bytes)`` for every message of ``topic``, called on a thread of its own.
+    """``on_batch([(raw_bytes, info), ...])`` with the messages of ``topic`` queued at one
+    wake-up (oldest first), called on a thread of its own.
 
     Start with :meth:`start`; :meth:`destroy` stops the thread (guard condition + join with a
     timeout) and destroys the subscription. The thread also ends by itself when the context
     shuts down (an on-shutdown callback triggers the guard condition). A wake-up takes at
-    most ``qos.depth`` messages (keep last; :data:`MAX_TAKE` for keep all). An exception from
-    ``on_message`` goes to ``on_error(exc)`` while running and is swallowed silently once
-    stopping (no traceback on shutdown).
+    most ``qos.depth`` messages (keep last; :data:`MAX_TAKE` for keep all). With ``period``
+    > 0 (s, settable while running) the thread sleeps that long after each wake-up's batch,
+    so messages gather in the middleware's queue and one wake-up serves many (a stop request
+    still ends the sleep at once); 0 waits for every message. An exception from ``on_batch``
+    goes to ``on_error(exc)`` while running and is swallowed silently once stopping (no
+    traceback on shutdown).
     """
 
     def __init__(self, node, msg_type, topic: str, qos,
-                 on_message: Callable[[bytes, dict, int], None],
+                 on_batch: Callable[[list[tuple[bytes, dict]]], None],
                  on_error: Callable[[BaseException], None], name: str = "dedicated_sub",
-                 on_lost: Callable[[int], None] | None = None):
+                 on_lost: Callable[[int], None] | None = None, period: float = 0.0):
         self._context = node.context
         self._msg_type = msg_type
-        self._on_message = on_message
+        self._on_batch = on_batch
+        self.period = float(period)
+        self._stop = threading.Event()
         self._on_error = on_error
         self._on_lost = on_lost
         check_is_valid_msg_type(msg_type)  # loads the type support, as create_subscription does
@@ -97,6 +103,7 @@ class DedicatedSubscription:
 
     def _wake(self) -> None:
         self._stopping = True
+        self._stop.set()
         try:
             self._stop_gc.trigger_guard_condition()
         except Exception:  # noqa: BLE001 - already destroyed
@@ -121,7 +128,7 @@ class DedicatedSubscription:
 
     def _run(self) -> None:
         sub, stop_gc, max_take = self.handle, self._stop_gc, self.max_take
-        msg_type, on_message, context = self._msg_type, self._on_message, self._context
+        msg_type, on_batch, context = self._msg_type, self._on_batch, self._context
         event = self._lost_event
         wait_set = None
         try:
@@ -147,15 +154,16 @@ class DedicatedSubscription:
                         if t is None:
                             break
                         taken.append(t)
-                    for raw, info in taken:
-                        if self._stopping:
-                            break
+                    if taken and not self._stopping:
                         try:
-                            on_message(raw, info, len(taken))
+                            on_batch(taken)
                         except Exception as exc:  # noqa: BLE001 - keep serving
                             if self._stopping or not context.ok():
                                 return
                             self._on_error(exc)
+                    # a full take means more is queued: take it at once, not after a sleep
+                    if self.period > 0 and len(taken) < max_take:
+                        self._stop.wait(self.period)
         except Exception as exc:  # noqa: BLE001 - handles invalidated by a shutdown
             if not (self._stopping or not _ok(context)):
                 self._on_error(exc)

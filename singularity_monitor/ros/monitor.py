@@ -37,6 +37,7 @@ from __future__ import annotations
 import threading
 import time
 
+import numba
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -124,12 +125,16 @@ class MonitorNode(Node):
             self._subscribe_urdf()
         self._timer = self.create_timer(config.publish_period, self._publish_diagnostics)
         self._pending: tuple | None = None
+        self._serial_kernels = False
+        #: wake-ups of the joint_states thread that took messages (each is one batch)
+        self.batches = 0
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         # not self.create_subscription: the executor must not wait on / take from it as well
         self._js: DedicatedSubscription | None = DedicatedSubscription(
-            self, JointState, JOINT_STATES_TOPIC, Q.JOINT_STATES_QOS, self._on_raw_joint_state,
-            self._on_tick_error, name=f"{self.get_name()}_joint_states", on_lost=self._on_lost)
+            self, JointState, JOINT_STATES_TOPIC, Q.JOINT_STATES_QOS, self._on_batch,
+            self._on_tick_error, name=f"{self.get_name()}_joint_states", on_lost=self._on_lost,
+            period=config.tick_period)
         self._js.start()
         if self.state.model is None:  # say what the node waits for, not just stay silent
             cfg = self.state.config
@@ -199,6 +204,8 @@ class MonitorNode(Node):
             self._report_urdf(error)
         elif error:
             self._log.error(error)
+        if self._js is not None:
+            self._js.period = config.tick_period
         if config.publish_period != old_period:
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(config.publish_period, self._publish_diagnostics)
@@ -260,46 +267,59 @@ class MonitorNode(Node):
         self._scalar = next((f.name for f in (model.tick_fields if model else ())
                              if f.topic_slot == "data"), "lambda_min")
 
-    def _on_raw_joint_state(self, raw: bytes, info: dict, burst: int) -> None:
-        """One serialised joint_states message (called by the joint_states thread); ``info``:
-        the middleware's message info (send and receipt times, publisher sequence number);
-        ``burst``:
-        how many messages this wake-up took."""
-        seq = info.get("publication_sequence_number") if isinstance(info, dict) else None
+    def _on_batch(self, taken: list[tuple[bytes, dict]]) -> None:
+        """The serialised joint_states messages of one wake-up, oldest first (called by the
+        joint_states thread), each with the middleware's message info (send and receipt
+        times, publisher sequence number): decoded, merged and evaluated in one batch by
+        :meth:`MonitorState.on_raw_batch`, then the per-tick messages of every tick
+        (``tick_topics: every``) or of the newest (``newest``) are published."""
+        if not self._serial_kernels:
+            # this thread runs the batch kernel on itself: numba's parallel pool costs more in
+            # hand-overs than a wake-up's few dozen configurations gain on a shared 2-core
+            # machine (2.9 ms instead of 0.09 ms per configuration measured, batches of 10)
+            numba.set_num_threads(1)  # per calling thread
+            self._serial_kernels = True
+        self.batches += 1
         with self._lock:
             state = self.state
-            # by the local clock only: the publisher's may be another host's (InputLag)
-            lag = self._input_lag(info, time.time_ns(), state.health.publishers == 1)
-            state.health.burst(burst)
-            m = state.on_raw_joint_state(raw, time.monotonic(), lag_s=lag, seq=seq,
-                                         fallback=_rclpy_decode)
-            if m is None:
-                rejected = state.rejected
-            else:
-                if state.model is not self._out_model:
-                    self._prepare_outputs()
-                self._lambda_out.set(m[self._scalar])
-                sec, nanosec = JS.read_stamp(raw) if raw[:2] == b"\x00\x01" else _rclpy_stamp(raw)
-                jm, gm, sm = self._joint_out, self._geom_out, self._scalars_out
-                jm.set_stamp(sec, nanosec)
-                gm.set_stamp(sec, nanosec)
-                sm.set_stamp(sec, nanosec)
-                for name, slot in self._slots:
-                    getattr(jm, slot)[:] = m.joints(name)
-                    getattr(gm, slot)[:] = m.virtual(name)
-                for k, name in enumerate(self._scalar_names):
-                    sm.position[k] = m[name]
-                lam, joint, geom, scalars = (self._lambda_out.data(), jm.data(), gm.data(),
-                                             sm.data())
-        if m is None:
-            if rejected is not None:
-                self._log.warning(f"joint_states rejected: {rejected}",
-                                  throttle_duration_sec=LOG_THROTTLE_S)
-            return
-        self._pub_lambda.publish(lam)
-        self._pub_joint.publish(joint)
-        self._pub_geometry.publish(geom)
-        self._pub_scalars.publish(scalars)
+            # by the local clock only: the publisher's may be another host's (InputLag);
+            # one clock reading for the wake-up: its messages are processed together
+            now_ns, one = time.time_ns(), state.health.publishers == 1
+            lag_of = self._input_lag
+            batch = [(raw, lag_of(info, now_ns, one),
+                      info.get("publication_sequence_number") if isinstance(info, dict)
+                      else None) for raw, info in taken]
+            state.health.burst(len(taken))
+            result = state.on_raw_batch(batch, time.monotonic(), fallback=_rclpy_decode)
+            ticks = result.ticks
+            if ticks and state.config.tick_topics == "newest":
+                ticks = ticks[-1:]
+            if ticks and state.model is not self._out_model:
+                self._prepare_outputs()
+            out = [self._serialise(taken[k][0], m) for k, m in ticks]
+        if result.rejected is not None:
+            self._log.warning(f"joint_states rejected: {result.rejected}",
+                              throttle_duration_sec=LOG_THROTTLE_S)
+        for lam, joint, geom, scalars in out:
+            self._pub_lambda.publish(lam)
+            self._pub_joint.publish(joint)
+            self._pub_geometry.publish(geom)
+            self._pub_scalars.publish(scalars)
+
+    def _serialise(self, raw: bytes, m) -> tuple[bytes, bytes, bytes, bytes]:
+        """The four per-tick messages of one tick, stamped with its joint_states stamp."""
+        self._lambda_out.set(m[self._scalar])
+        sec, nanosec = JS.read_stamp(raw) if raw[:2] == b"\x00\x01" else _rclpy_stamp(raw)
+        jm, gm, sm = self._joint_out, self._geom_out, self._scalars_out
+        jm.set_stamp(sec, nanosec)
+        gm.set_stamp(sec, nanosec)
+        sm.set_stamp(sec, nanosec)
+        for name, slot in self._slots:
+            getattr(jm, slot)[:] = m.joints(name)
+            getattr(gm, slot)[:] = m.virtual(name)
+        for k, name in enumerate(self._scalar_names):
+            sm.position[k] = m[name]
+        return self._lambda_out.data(), jm.data(), gm.data(), sm.data()
 
     def _publish_config(self) -> None:
         """The model's configuration on the latched ``~/config`` (when it changed)."""
