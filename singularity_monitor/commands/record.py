@@ -83,6 +83,12 @@ def run(args: argparse.Namespace) -> int:
             if recorder.pending else ""
         print(f"recorded {sum(counts.values())} messages on {len(counts)} topics into "
               f"{args.out}{waiting}")
+        for topic, entry in sorted(recorder.loss.items()):  # also in the bag's loss.json
+            if entry["lost"] or entry.get("gaps"):
+                stamps = (f", {entry['gaps']} gaps in header.stamp (largest Δt "
+                          f"{entry['largest_dt_s']:.3g} s)") if "gaps" in entry else ""
+                print(f"  {topic}: {entry['recorded']} recorded, {entry['lost']} lost before "
+                      f"the bag (publisher sequence gaps){stamps}")
         if recorder.error:  # a full disk while recording or while finishing the bag
             raise UsageError(f"recording stopped: {recorder.error}")
     return 0

@@ -125,6 +125,7 @@ def model_factory(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    from singularity_monitor.data import loss
     from singularity_monitor.offline.replay import replay
 
     result = replay(args.bag, args.out, model_factory(args), urdf_given=args.urdf is not None,
@@ -134,8 +135,9 @@ def run(args: argparse.Namespace) -> int:
                     table_format="csv" if args.csv else "parquet")
     s = result.summary
     lam = s["lambda_min"]
-    print(f"{s['ticks']} ticks from {s['messages']} {s['joint_states_topic']} messages"
-          f" ({s['skipped']['nonfinite_ticks']} non-finite skipped) -> {result.out_dir}")
+    print(f"{loss.describe(s['ticks'], s['messages'], s['gaps'], s['gaps']['recorder_lost'])}"
+          f" on {s['joint_states_topic']} ({s['skipped']['nonfinite_ticks']} non-finite "
+          f"skipped) -> {result.out_dir}")
     print(f"smallest lambda_min {lam['min']:.6g} at t = {lam['t']:.3f} s "
           f"(lambda_0 = {s['lambda_0']:g}; {lam['singular_ticks']} ticks in the singular region)")
     for key, label in (("bottleneck_joint", "bottleneck joint"),

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from singularity_monitor.data.loss import SequenceGaps
 from singularity_monitor.live.text import clean
 
 __all__ = ["InputHealth", "InputLag", "MAX_REASONS"]
@@ -94,7 +95,7 @@ class InputHealth:
     kernel_errors: int = 0
     kernel_error: str | None = None
     publishers: int = -1  # matched publishers, as last seen by the node (-1: unknown)
-    _last_seq: int | None = None
+    _sequence: SequenceGaps = field(default_factory=SequenceGaps)  # the rule record shares
     q_lo: np.ndarray = field(default_factory=lambda: np.zeros(0))
     q_hi: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -117,12 +118,7 @@ class InputHealth:
         """The publisher's sequence number of a message: a gap is messages lost on the way
         (counted only while exactly one publisher is matched; with several the numbers of
         different publishers interleave)."""
-        if seq is None or seq <= 0:
-            return
-        last = self._last_seq
-        if last is not None and self.publishers == 1 and seq > last + 1:
-            self.lost_gaps += seq - last - 1
-        self._last_seq = seq
+        self.lost_gaps += self._sequence.see(seq, self.publishers)
 
     def lag(self, seconds: float) -> None:
         if seconds > self.lag_max_s:

@@ -31,6 +31,7 @@ import numpy as np
 
 from singularity_monitor import interrupt
 from singularity_monitor.core.margins import BatchMargins, MarginModel
+from singularity_monitor.data.loss import StampGaps
 from singularity_monitor.data.run_config import settings as run_config_settings
 from singularity_monitor.errors import ReplayError
 from singularity_monitor.offline.outputs import TableSink, prepare_out, write_json
@@ -230,6 +231,7 @@ def bag_summary(run: Pass) -> dict:
         notes.append(truncation_note(rep))
     notes.extend(damage_notes(rep))  # damaged/recovered chunks, metadata.yaml remarks
     sections = stats.sections(clock, t0)
+    sections["gaps"]["recorder_lost"] = src.recorder_loss  # record's loss.json, if any
     if stats.ticks and stats.singular_ticks > 0.9 * stats.ticks:
         notes.append(f"{100 * stats.singular_ticks / stats.ticks:.0f}% of the ticks are inside "
                      f"the singular region: lambda_0 = {st.lambda_0:g} may not suit this arm's "
@@ -287,10 +289,13 @@ def read_trajectory(bag, model_factory: ModelFactory, urdf_given: bool = False,
     ticks = sum(b.q.shape[0] for b in blocks)
     src.check_ticks(ticks)
     log_ns = np.concatenate([b.log_ns for b in blocks])
+    stamp_ns = np.concatenate([b.stamp_ns for b in blocks])
+    gaps = StampGaps()
+    gaps.see_all(stamp_ns)
     info = {"bag": str(src.bag), "messages": src.messages, "ticks": ticks,
+            "gaps": dict(gaps.to_dict(), recorder_lost=src.facts().recorder_loss),
             "urdf_source": src.urdf_source or "--urdf", "joint_states_topic": src.topic,
             "skipped": src.skipped_summary(),
             "read": read_report(src.report)}
-    return Trajectory(src.model, log_ns, np.concatenate([b.stamp_ns for b in blocks]),
-                      np.concatenate([b.q for b in blocks]), info)
+    return Trajectory(src.model, log_ns, stamp_ns, np.concatenate([b.q for b in blocks]), info)
 

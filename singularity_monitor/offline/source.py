@@ -35,6 +35,7 @@ from singularity_monitor.data.joint_state_cdr import (
     decode,
 )
 from singularity_monitor.data.joint_state_merge import TICK, JointStateMerger, Skipped
+from singularity_monitor.data.loss import read_sidecar
 from singularity_monitor.errors import ReplayError
 from singularity_monitor.offline.progress import Progress
 
@@ -118,6 +119,7 @@ class BagSource:
             raise ReplayError(f"{self.bag}: no robot_description in the bag: pass --urdf")
         counts, self.expected_source = reader.expected_counts()
         self.expected = counts.get(self.topic) if counts else None
+        self.recorder_loss = recorder_loss(self.bag, self.topic)
         return reader
 
     def _recorded_config(self, topics: dict[str, str]) -> dict | None:
@@ -279,7 +281,8 @@ class BagSource:
                            Skipped(**vars(self.skipped)),
                            set(self.merger.seen) if self.merger else set(),
                            set(self.merger.extra) if self.merger else set(),
-                           self.report, getattr(self, "expected", None), list(self.notes))
+                           self.report, getattr(self, "expected", None), list(self.notes),
+                           getattr(self, "recorder_loss", None))
 
     def skipped_summary(self) -> dict[str, int]:
         """Messages that made no tick, by reason (summary.json's ``skipped``)."""
@@ -304,6 +307,8 @@ class SourceFacts:
     report: object = None  # ReadReport of a whole-bag pass
     expected: int | None = None  # joint_states messages listed in metadata.yaml
     notes: list = field(default_factory=list)
+    #: what ``record`` counted lost before the bag on the topic (its loss.json), or None
+    recorder_loss: int | None = None
 
     def merge(self, later: SourceFacts) -> None:
         """Fold in the facts of the range right after this one."""
@@ -337,6 +342,18 @@ class SourceFacts:
         raise ReplayError(f"{self.bag}: no usable {self.topic} tick "
                           f"({self.skipped.nonfinite} non-finite, {self.skipped.malformed} "
                           "malformed messages)")
+
+
+def recorder_loss(bag: Path, topic: str) -> int | None:
+    """Messages of ``topic`` that ``record`` counted lost before the bag (publisher sequence
+    gaps, :mod:`singularity_monitor.data.loss`), from the bag's ``loss.json``; None when the
+    bag has none (not recorded by ``record``, or an older one)."""
+    bag = Path(bag)
+    doc = read_sidecar(bag if bag.is_dir() else bag.parent)
+    entry = (doc or {}).get(topic)
+    lost = entry.get("lost") if entry else None
+    return int(lost) if isinstance(lost, int) and not isinstance(lost, bool) and lost >= 0 \
+        else None
 
 
 def state_before(bag: Path, model_factory: ModelFactory, urdf_given: bool, urdf_text,

@@ -20,6 +20,7 @@ from singularity_monitor.core.certified import OUTCOMES
 from singularity_monitor.core.extremes import RunningMin, bottleneck
 from singularity_monitor.core.margins import BatchMargins, MarginModel
 from singularity_monitor.core.schema import OutputField
+from singularity_monitor.data.loss import StampGaps
 
 __all__ = ["RunStats", "number"]
 
@@ -50,6 +51,8 @@ class RunStats:
         self.box_stated = bool(cert is not None and np.any(cert.weights > 0))
         self.box_counts = np.zeros(len(OUTCOMES), dtype=np.int64)
         self.scale = RunningMin(1)
+        #: gaps in the ticks' header.stamp order (the rule record and the monitor share)
+        self.gaps = StampGaps()
 
     def add(self, log_ns: np.ndarray, stamp_ns: np.ndarray, res: BatchMargins) -> None:
         """Fold in a block of ticks (their times and margins)."""
@@ -72,6 +75,7 @@ class RunStats:
         if self.first_ns is None:
             self.first_ns = (int(log_ns[0]), int(stamp_ns[0]))
         self.last_ns = (int(log_ns[-1]), int(stamp_ns[-1]))
+        self.gaps.see_all(stamp_ns)
         self.ticks += n
 
     def merge(self, later: RunStats) -> None:
@@ -86,6 +90,7 @@ class RunStats:
             self.first_ns = later.first_ns
         if later.last_ns is not None:
             self.last_ns = later.last_ns
+        self.gaps.merge(later.gaps)
         self.ticks += later.ticks
 
     # -- summary.json ---------------------------------------------------------------------
@@ -149,6 +154,7 @@ class RunStats:
                            "singular_ticks": self.singular_ticks,
                            "repeated_ticks": self.repeated_ticks},
             "box": box,
+            "gaps": self.gaps.to_dict(),
             "joints": groups["joints"],
             "virtual_joints": groups["virtual_joints"],
             "bottleneck_joint": group_bottleneck(groups["joints"]),

@@ -31,6 +31,7 @@ from singularity_monitor import interrupt
 from singularity_monitor.core.certified import OUTCOMES
 from singularity_monitor.core.elements import VIRTUAL_AXES
 from singularity_monitor.core.exact import RANGE_ROT, RANGE_TRANS, TOL, ExactSolver
+from singularity_monitor.data.loss import describe
 from singularity_monitor.offline.outputs import prepare_out, write_json
 from singularity_monitor.offline.plots import stated_uncertainty
 from singularity_monitor.offline.progress import Progress
@@ -347,6 +348,10 @@ def format_table(s: dict) -> str:
     """The short report the validate command prints."""
     out = [f"{s['ticks']} ticks; nominal min lambda_min {s['nominal_min_lambda_min']:.5g} "
            f"(lambda_0 = {s['lambda_0']:g})"]
+    traj = s.get("trajectory") or {}
+    if "gaps" in traj:  # the bag's loss, as replay reports it
+        out.append(describe(traj["ticks"], traj["messages"], traj["gaps"],
+                            traj["gaps"]["recorder_lost"]))
     for key, okey, label in (("bottleneck_joint", "joint_offsets", "joint"),
                              ("bottleneck_virtual_joint", "virtual_offsets", "geometry")):
         b = s.get(key)

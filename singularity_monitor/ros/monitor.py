@@ -24,13 +24,16 @@ computed with, on every model change). See docs/monitor.md.
 
 Threads: joint_states is not served by the executor. A thread owned by the node
 (:class:`~singularity_monitor.ros.fast_io.DedicatedSubscription`) waits on a wait set holding
-only that subscription (plus a stop guard condition), takes the queued messages (at most the
-QoS depth per wake-up) as CDR bytes, decodes stamp / names / positions with
-:func:`singularity_monitor.data.joint_state_cdr.decode_joint_state`, runs the tick and publishes
-the four per-tick messages pre-serialised. Everything else (parameter services, the
-diagnostics timer, the robot_description subscription) runs on whatever executor the node is
-added to. Model swaps and the diagnostics window are guarded by one lock shared with the tick
-thread. The thread stops in :meth:`MonitorNode.destroy_node` and on context shutdown.
+only that subscription (plus a stop guard condition), sleeps ``tick_period`` between
+wake-ups, takes the queued messages (at most the QoS depth per wake-up) as CDR bytes and hands
+them to :meth:`MonitorState.on_raw_batch` (decoded and merged in order, the complete states
+evaluated in one batch, each still a tick; late ones skipped and counted when the node falls
+behind), then publishes the four per-tick messages, pre-serialised, of the newest tick or of
+every tick (``tick_topics``). See docs/monitor.md, "Batched ticks". Everything else
+(parameter services, the diagnostics timer, the robot_description subscription) runs on
+whatever executor the node is added to. Model swaps and the diagnostics window are guarded
+by one lock shared with the tick thread. The thread stops in
+:meth:`MonitorNode.destroy_node` and on context shutdown.
 """
 from __future__ import annotations
 

@@ -20,6 +20,12 @@
 * ``type_description_hash`` (RIHS01) is the one the publishers offer, as rosbag2 records it
   (all publishers agree: that hash; they disagree: ""); before a publisher is seen, the
   installed type description's.
+* Loss is counted per topic with the monitor's rules (:mod:`singularity_monitor.data.loss`):
+  gaps in the publishers' sequence numbers while one publisher is matched (messages that
+  never reached the bag: the recorder's queue overflowed, or the network dropped them), and
+  for JointState topics the gaps in ``header.stamp`` order with the largest step. At
+  :meth:`Recorder.close` they are written to ``loss.json`` beside the bag's files (the replay
+  reads it) and :attr:`Recorder.loss` holds them.
 * A write that fails (a full disk) never escapes into the executor: the writer finishes the
   bag from what is on disk (:mod:`singularity_monitor.data.bag.writer`), the recorder logs
   one ERROR naming the cause, :attr:`Recorder.status` says ``failed`` with the reason, and
@@ -27,12 +33,14 @@
 """
 from __future__ import annotations
 
+import struct
 import threading
 import time
 from collections.abc import Iterable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from singularity_monitor.data import loss as L
 from singularity_monitor.data.bag import BagError, BagWriter
 from singularity_monitor.ros.messages import message_class
 from singularity_monitor.ros.qos import qos_to_dict
@@ -43,6 +51,9 @@ __all__ = ["Recorder", "DEFAULT_TOPICS"]
 #: a monitored run (the record command's default): the monitor's inputs, /diagnostics, outputs
 DEFAULT_TOPICS = DEFAULT_RECORDED
 STREAM_DEPTH = 1000
+#: types whose CDR starts with a std_msgs/Header (its stamp right after the encapsulation)
+STAMPED_TYPES = ("sensor_msgs/msg/JointState",)
+_STAMP = struct.Struct("<iI")
 LATCHED_TOPICS = ("robot_description",)   # by last name component
 
 
@@ -71,6 +82,9 @@ class Recorder:
         self._types: dict[str, str] = {}
         self._closed = False
         self.dropped = 0                    # messages received after a write failure
+        self._sequence: dict[str, L.SequenceGaps] = {}
+        self._stamps: dict[str, L.StampGaps] = {}   # JointState topics
+        self._publishers: dict[str, int] = {}       # matched publishers, per poll
         self.error: str | None = None    # why recording stopped early
         given = {}
         for t in topics:
@@ -116,8 +130,23 @@ class Recorder:
             return {"state": state, "error": self.error, "path": str(self.writer.path),
                     "recorded": recorded, "dropped": self.dropped}
 
+    @property
+    def loss(self) -> dict[str, dict]:
+        """Per topic: ``recorded``, ``lost`` (publisher sequence gaps: never reached the bag)
+        and, for JointState topics, ``gaps`` and ``largest_dt_s`` in header.stamp order."""
+        with self._lock:
+            out = {}
+            for name, count in self._counts.items():
+                entry = {"recorded": count, "lost": self._sequence[name].lost
+                         if name in self._sequence else 0}
+                if name in self._stamps:
+                    entry.update(self._stamps[name].to_dict())
+                out[name] = entry
+            return out
+
     def close(self, close_writer: bool = True) -> None:
-        """Stop recording (destroys timers and subscriptions), then close the writer."""
+        """Stop recording (destroys timers and subscriptions), then close the writer and write
+        ``loss.json`` beside the bag."""
         with self._lock:
             if self._closed:
                 return
@@ -132,6 +161,10 @@ class Recorder:
             self.writer.close()
             if self.writer.failure and self.error is None:  # failed while finishing
                 self._failed(self.writer.failure)
+            try:
+                L.write_sidecar(self.writer.directory, self.loss)
+            except OSError as exc:  # the bag itself is complete: say it, do not fail
+                self.node.get_logger().warning(f"recorder: {L.SIDECAR} not written: {exc}")
 
     # -- internals ---------------------------------------------------------------------------
     def _resolve(self, name: str) -> str:
@@ -196,6 +229,10 @@ class Recorder:
             self._subs[name] = sub
             self._types[name] = msg_type
             self._counts.setdefault(name, 0)
+            self._sequence.setdefault(name, L.SequenceGaps())
+            self._publishers[name] = len(publishers)
+            if msg_type in STAMPED_TYPES:
+                self._stamps.setdefault(name, L.StampGaps())
             self._pending.discard(name)
         self.node.get_logger().debug(
             f"recorder: {name} [{msg_type}] {qos.reliability.name.lower()}/"
@@ -204,9 +241,16 @@ class Recorder:
     def _on_message(self, name: str, data: bytes, info) -> None:
         now = (self.node.get_clock().now().nanoseconds if self._use_node_clock
                else time.time_ns())
-        pub = None
+        pub = seq = None
         if isinstance(info, dict):
             pub = info.get("source_timestamp") or None
+            seq = info.get("publication_sequence_number")
+        with self._lock:  # before the write: a message lost on the way is no write's doing
+            self._sequence[name].see(seq, self._publishers.get(name, -1))
+            stamps = self._stamps.get(name)
+            if stamps is not None and len(data) >= 12 and data[1] == 1:  # little-endian CDR
+                sec, nanosec = _STAMP.unpack_from(data, 4)
+                stamps.see(sec * 1_000_000_000 + nanosec)
         try:
             self.writer.write(name, data, now, pub)
         except BagError as exc:
@@ -225,6 +269,13 @@ class Recorder:
     def _poll_writer(self) -> None:
         if self._closed or self.error:
             return
+        for name in list(self._subs):  # sequence gaps count while one publisher is matched
+            try:
+                count = self.node.count_publishers(name)
+            except Exception:  # noqa: BLE001 - the context is going away
+                continue
+            with self._lock:
+                self._publishers[name] = count
         try:
             self.writer.poll()
         except BagError as exc:

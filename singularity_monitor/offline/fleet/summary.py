@@ -62,6 +62,11 @@ def columns() -> list[tuple[str, str, str]]:
              ("min_certified_scale", "float64", "smallest certified box scale; empty: "
               "unbounded (no uncertainty stated) or no certificate at some tick"),
              ("min_certified_scale_t", "float64", "when (s from the first tick)")]
+    cols += [("gaps", "int64", "gaps in the ticks' header.stamp order (a step over "
+              "GAP_FACTOR typical periods, data/loss.py)"),
+             ("largest_dt_s", "float64", "largest step between consecutive tick stamps (s)"),
+             ("recorder_lost", "int64", "messages record counted lost before the bag "
+              "(its loss.json); empty: not known")]
     cols += [("truncated", "bool", "the bag ended early; replayed up to its last complete chunk"),
              ("chunks_damaged", "int64", "chunks that could not be read and were skipped "
               "(summary.json's read.damaged says where and what they held)"),
@@ -91,6 +96,9 @@ def summary_row(summary: dict, bag_id: str) -> dict[str, Any]:
                 "box_unsafe_ticks": counts.get("unsafe"),
                 "min_certified_scale": box.get("min_certified_scale"),
                 "min_certified_scale_t": box.get("min_at_t")})
+    gaps = summary.get("gaps") or {}
+    row.update({"gaps": gaps.get("gaps"), "largest_dt_s": gaps.get("largest_dt_s"),
+                "recorder_lost": gaps.get("recorder_lost")})
     read = summary["read"]
     row.update({"truncated": bool(read["truncated"]),
                 "chunks_damaged": int(read.get("chunks_damaged", 0)), "error": ""})
