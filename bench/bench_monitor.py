@@ -198,7 +198,7 @@ def main() -> int:
 
         def run(seconds: float) -> int:
             n, t0 = 0, time.monotonic()
-            next_age = t0
+            next_age = t0 + 0.2  # not the pause before the run: the first outputs arrive
             while True:
                 target = t0 + n * period
                 now = time.monotonic()

@@ -110,7 +110,8 @@ def main() -> int:
         mon_env.update(FASTRTPS_DEFAULT_PROFILES_FILE=str(a.dds_profile.resolve()),
                        RMW_FASTRTPS_USE_QOS_FROM_XML="1")
     mon = subprocess.Popen([sys.executable, "-m", "singularity_monitor", "monitor", "--ros-args",
-                            "--params-file", str(REPO / "config" / "monitor.yaml")],
+                            "--params-file", str(REPO / "config" / "monitor.yaml"),
+                            "-p", "tick_topics:=every"],  # every tick counted by its output
                            cwd=REPO, env=mon_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                            text=True)
     ctx = rclpy.Context()

@@ -218,11 +218,23 @@ def test_state_skips_late_states_but_never_the_newest():
     for raw in raws:
         m = ref.on_raw_joint_state(raw, 0.0)
     assert state.latest.lambda_min == m.lambda_min  # the newest pose, merged in order
+    # the skipped states' lambda_min still enters the window minimum (a dip is never lost)
+    ref_min = min(ref_state_lambdas(urdf, raws))
+    assert state.window.lambda_min == pytest.approx(ref_min, rel=1e-12, abs=1e-15)
     statuses = {s.name.split(": ", 1)[1]: s for s in state.take_statuses(0.0)}
     lam, inputs = statuses[D.LAMBDA_MIN], statuses[D.INPUTS]
     assert lam.level >= D.WARN and "15 late states skipped" in lam.message
+    assert lam.value("ticks") == "5" and lam.value("skipped") == "15"
     assert "data late" in lam.message and lam.value("late_s") == D.fmt(0.9)
     assert inputs.value("skipped") == "15" and "15 joint_states skipped" in inputs.message
+
+
+def ref_state_lambdas(urdf: str, raws: list[bytes]) -> list[float]:
+    """lambda_min of every state of ``raws``, one message at a time (independent of batching:
+    the per-tick path)."""
+    ref = MonitorState(config())
+    ref.set_robot_description(urdf)
+    return [m.lambda_min for raw in raws if (m := ref.on_raw_joint_state(raw, 0.0)) is not None]
 
 
 def test_window_keeps_a_missing_certificate():

@@ -93,9 +93,9 @@ def lambda_min_status(node_name: str, hardware_id: str, latest: float | None, la
     publish, so a dip into D (eq. 5) between two publishes is never lost. ``late_s``: how
     long after its receipt the latest tick's message was evaluated (the ``late_s`` key);
     beyond ``late_warning`` the message says the data is late and the level is at least WARN.
-    ``skipped``: complete states of the window not evaluated (the node fell behind and
-    evaluated a newer one): they are in no minimum, so the message says so and the level is
-    at least WARN (``window_min`` covers the ticks only).
+    ``skipped``: complete states of the window not evaluated in full (the node fell behind
+    and evaluated a newer one): their lambda_min is in ``window_min`` and in the singular
+    count, their margins in no minimum; the message says so and the level is at least WARN.
     """
     name = status_name(node_name, LAMBDA_MIN)
     values = [("lambda_min", fmt(latest) if latest is not None else ""),
@@ -105,7 +105,7 @@ def lambda_min_status(node_name: str, hardware_id: str, latest: float | None, la
     if late_s is not None:
         values.append(("late_s", fmt(late_s)))
     status = _lambda_min_level(name, hardware_id, latest, lambda_0, window_min, ticks,
-                               singular_ticks, tuple(values))
+                               singular_ticks, tuple(values), states=ticks + skipped)
     if skipped:
         values.append(("skipped", str(int(skipped))))
     late = bool(ticks) and late_s is not None and late_s > late_warning
@@ -116,19 +116,21 @@ def lambda_min_status(node_name: str, hardware_id: str, latest: float | None, la
         message += (f"; data late: the latest tick's joint_states was evaluated {late_s:.3g} s "
                     "after its receipt")
     if skipped:
-        message += f"; {skipped} late states skipped (not in window_min)"
+        message += (f"; {skipped} late states skipped (their lambda_min is in window_min, "
+                    "their margins in no minimum)")
     return Status(max(status.level, WARN) if ticks else status.level, status.name, message,
                   hardware_id, tuple(values))
 
 
 def _lambda_min_level(name: str, hardware_id: str, latest: float | None, lambda_0: float,
                       window_min: float, ticks: int, singular_ticks: int,
-                      values: tuple[tuple[str, str], ...]) -> Status:
+                      values: tuple[tuple[str, str], ...], states: int) -> Status:
     if ticks == 0:
         level, message = STALE, "no tick since the previous publish"
     elif singular_ticks:
         level = ERROR
-        message = (f"inside the singular region in {singular_ticks} of {ticks} ticks "
+        what = f"{ticks} ticks" if states == ticks else f"{states} states"
+        message = (f"inside the singular region in {singular_ticks} of {what} "
                    f"(window_min {window_min:.6g} < lambda_0 {lambda_0:.6g})")
     else:
         level = OK

@@ -87,7 +87,7 @@ class _Window:
         self.primary = primary
         self.certified = certified
         self.ticks = self.singular_ticks = 0
-        self.skipped = 0  # complete states not evaluated (not in any minimum)
+        self.skipped = 0  # complete states not evaluated: only their lambda_min counts
         self.lambda_min = math.inf
         self.minimum = np.full(n_elements, math.inf)
         self.minimum_outside = np.full(n_elements, math.inf)
@@ -308,8 +308,9 @@ class MonitorState:
         The newest pose first: a complete state received more than ``config.tick_period +
         config.skip_backlog`` s before this call (the lag of its message) that is not the
         newest of the batch is
-        merged (later partial messages build on it) but not evaluated, and counted in
-        ``health.skipped``; the newest complete state is always evaluated."""
+        merged (later partial messages build on it) and only its lambda_min is computed (for
+        the window's minimum and singular count), counted in ``health.skipped``; the newest
+        complete state is always evaluated."""
         states: list[np.ndarray] = []
         lags: list[float | None] = []
         index: list[int] = []
@@ -328,7 +329,9 @@ class MonitorState:
         keep = [j for j, lag_s in enumerate(lags)
                 if j == len(lags) - 1 or lag_s is None or lag_s <= limit]
         self.health.skipped += len(lags) - len(keep)
-        self.window.skipped += len(lags) - len(keep)
+        if len(keep) < len(lags):
+            kept = set(keep)
+            self._skipped([states[j] for j in range(len(lags)) if j not in kept])
         ticks = []
         last = None
         for j, m in zip(keep, self._evaluate_all([states[j] for j in keep])):
@@ -343,6 +346,26 @@ class MonitorState:
             self.latest_lag = lags[last]
         self.rejected = rejected
         return TickBatch(ticks, len(lags) - len(keep), rejected)
+
+    def _skipped(self, states: list[np.ndarray]) -> None:
+        """Late states left out of the full evaluation: λmin alone (eq. 5, no derivatives:
+        a fraction of a tick's cost) still enters the window's minimum and its singular
+        count, so a dip into D is never lost; their margins are in no minimum."""
+        w, model = self.window, self.model
+        w.skipped += len(states)
+        if model is None:
+            return
+        lambda_0 = float(model.settings.lambda_0)
+        for q in states:
+            try:
+                lam = model.lambda_min(q)
+            except _KERNEL_ERRORS as exc:
+                self.health.kernel_failed(f"lambda_min not computed: {one_line(exc)}")
+                continue
+            if lam < w.lambda_min:
+                w.lambda_min = lam
+            if lam < lambda_0:
+                w.singular_ticks += 1
 
     def _evaluate_all(self, states: list[np.ndarray]) -> list[Margins | None]:
         """The margins of every state (None where the kernel could not give a number, counted
