@@ -70,13 +70,17 @@ def on_msg(msg):
     pubs[0].publish(f); pubs[1].publish(js); pubs[2].publish(js)
 node.create_subscription(JointState, "joint_states", on_msg,
                          QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
-stop = [False]
+stop, report = [False], [False]
 signal.signal(signal.SIGINT, lambda *a: stop.__setitem__(0, True))
+signal.signal(signal.SIGUSR1, lambda *a: report.__setitem__(0, True))  # count so far, please
 ex = SingleThreadedExecutor(context=ctx); ex.add_node(node)
 print("ready", flush=True)
 try:
     while not stop[0]:
         ex.spin_once(timeout_sec=0.1)
+        if report[0]:
+            report[0] = False
+            print(count[0], flush=True)
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
 print(count[0], flush=True)
@@ -87,6 +91,20 @@ def cpu_seconds(pid: int) -> float:
     """utime + stime of a process and all its threads, s."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def floor_counter(floor):
+    """A function giving the messages the floor received since this call (SIGUSR1: it prints
+    its count)."""
+    if floor is None:
+        return lambda: 0
+
+    def count() -> int:
+        floor.send_signal(signal.SIGUSR1)
+        return int(floor.stdout.readline())
+
+    first = count()
+    return lambda: count() - first
 
 
 def param_value(params: list[str], name: str, default: float) -> float:
@@ -221,10 +239,12 @@ def main() -> int:
         w0, s0 = len(windows), len(skipped)
         cpu0, t0 = cpu_seconds(proc.pid), time.monotonic()
         fcpu0 = cpu_seconds(floor.pid) if floor is not None else 0.0
+        floor_count = floor_counter(floor)
         published = run(a.duration)
         time.sleep(0.2)
         cpu1, t1 = cpu_seconds(proc.pid), time.monotonic()
         fcpu1 = cpu_seconds(floor.pid) if floor is not None else 0.0
+        floor_received = floor_count()
         deadline = time.monotonic() + 5.0  # wait for the windows covering the interval
         while (time.monotonic() < deadline and
                (len(windows) <= w0 or windows[-1][0] < t1 + 1.1)):
@@ -250,6 +270,11 @@ def main() -> int:
         if floor is not None:
             print(f"floor CPU (plain rclpy) : {fcpu:.1f} % of one core; monitor/floor "
                   f"{cpu / fcpu if fcpu > 0 else float('nan'):.2f}")
+            # per message handled: the floor may take only part of them on a busy machine
+            handled = ticks + skips
+            print(f"floor received          : {floor_received} of {published}; CPU per message "
+                  f"handled: monitor {1e4 * cpu / max(handled, 1) * (t1 - t0):.1f} us, floor "
+                  f"{1e4 * fcpu / max(floor_received, 1) * (t1 - t0):.1f} us")
         if lat.size:
             print(f"latency publish->~/scalars [ms]: p50 {np.percentile(lat, 50):.3f}  p99 "
                   f"{np.percentile(lat, 99):.3f}  max {lat.max():.3f}")
@@ -281,7 +306,7 @@ def main() -> int:
             if p is None:
                 continue
             try:
-                p.wait(timeout=10)
+                p.communicate(timeout=10) if p is floor else p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
         rclpy.shutdown(context=ctx)  # wakes and ends the spinner thread
