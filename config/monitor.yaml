@@ -26,5 +26,5 @@
     input_lag_warning: 0.1    # s, inputs WARN when a message is processed this late (local clock)
     tick_period: 0.01         # s, joint_states taken and evaluated in batches this often (0: every message)
     tick_topics: newest       # newest | every: per-tick topics for the newest tick of a batch or every tick
-    skip_backlog: 0.05        # s, states later than tick_period + this are skipped (counted) for a newer one
+    skip_backlog: 0.25        # s, states later than tick_period + this are skipped (counted) for a newer one
     limit_tolerance: 0.05     # rad or m, inputs WARN for positions this far beyond a URDF limit

@@ -38,7 +38,9 @@ def test_play_into_live_monitor_matches_replay(ros_context, tmp_path):
 
     ctx = ros_context
     mon = MonitorNode("live_mon", context=ctx, parameter_overrides=[
-        Parameter("base_link", value=BASE), Parameter("tip_link", value=TIP)])
+        Parameter("base_link", value=BASE), Parameter("tip_link", value=TIP),
+        # every tick's output, compared to replay; none skipped on a busy machine
+        Parameter("tick_topics", value="every"), Parameter("skip_backlog", value=3600.0)])
     probe = rclpy.create_node("play_probe", context=ctx)
     got: list[JointState] = []
     probe.create_subscription(JointState, "/live_mon/joint_margins", got.append, 2000)

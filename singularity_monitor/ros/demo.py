@@ -83,9 +83,10 @@ def _monitor_overrides(base_link: str, tip_link: str):
 
     values = resources.node_parameters("monitor.yaml")
     values.pop("robot_description", None)
-    # every tick on the per-tick topics: the demo counts ticks by ~/lambda_min messages and
-    # records them all
-    values.update(base_link=base_link, tip_link=tip_link, tick_topics="every")
+    # every tick evaluated and on the per-tick topics: the demo counts ticks by ~/lambda_min
+    # messages and records them all
+    values.update(base_link=base_link, tip_link=tip_link, tick_topics="every",
+                  skip_backlog=3600.0)
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
