@@ -3,7 +3,8 @@
 Everything a publisher can do wrong is counted here, with bounded memory and bounded text:
 messages rejected (by reason, at most :data:`MAX_REASONS` distinct reasons kept), messages that
 do not decode, messages lost (gaps in the publisher's sequence numbers while one publisher is
-matched, and the middleware's message-lost events), input lag (:class:`InputLag`: how late a
+matched, and the middleware's message-lost events), complete states skipped because a newer
+one was evaluated in their place (the node's backlog rule), input lag (:class:`InputLag`: how late a
 message was processed, by the local clock only) and bursts (messages queued at one wake-up),
 positions outside the URDF limits, and failures of the margins kernel.
 """
@@ -15,6 +16,7 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
+from singularity_monitor.data.loss import SequenceGaps
 from singularity_monitor.live.text import clean
 
 __all__ = ["InputHealth", "InputLag", "MAX_REASONS"]
@@ -87,12 +89,13 @@ class InputHealth:
     other_rejections: int = 0
     lost_gaps: int = 0
     lost_events: int = 0
+    skipped: int = 0  # complete states not evaluated: too late, a newer one was evaluated
     lag_max_s: float = 0.0
     burst_max: int = 0
     kernel_errors: int = 0
     kernel_error: str | None = None
     publishers: int = -1  # matched publishers, as last seen by the node (-1: unknown)
-    _last_seq: int | None = None
+    _sequence: SequenceGaps = field(default_factory=SequenceGaps)  # the rule record shares
     q_lo: np.ndarray = field(default_factory=lambda: np.zeros(0))
     q_hi: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -115,12 +118,7 @@ class InputHealth:
         """The publisher's sequence number of a message: a gap is messages lost on the way
         (counted only while exactly one publisher is matched; with several the numbers of
         different publishers interleave)."""
-        if seq is None or seq <= 0:
-            return
-        last = self._last_seq
-        if last is not None and self.publishers == 1 and seq > last + 1:
-            self.lost_gaps += seq - last - 1
-        self._last_seq = seq
+        self.lost_gaps += self._sequence.see(seq, self.publishers)
 
     def lag(self, seconds: float) -> None:
         if seconds > self.lag_max_s:
@@ -169,6 +167,7 @@ class InputHealth:
     def reset(self) -> None:
         self.messages = self.undecodable = self.other_rejections = self.no_chain_joint = 0
         self.lost_gaps = self.lost_events = self.burst_max = self.kernel_errors = 0
+        self.skipped = 0
         self.lag_max_s = 0.0
         self.kernel_error = None
         self.reasons.clear()
