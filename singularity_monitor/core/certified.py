@@ -86,7 +86,8 @@ if TYPE_CHECKING:  # margins and exact import this module at run time
     from singularity_monitor.core.margins import MarginModel
 
 __all__ = ["BatchCertified", "Certified", "CertifiedModel", "ExactResult", "OUTCOMES",
-           "Uncertainty", "Witness", "EXACT_MAXIT", "EXACT_TOL", "WITNESS_STEPS", "box_outcome"]
+           "Uncertainty", "Witness", "EXACT_MAXIT", "EXACT_TOL", "WITNESS_STEPS", "box_outcome",
+           "certified_radius"]
 
 #: Outcome names by code (CERTIFIED.md §4): OUTCOMES[box_outcome(...)] - the one list every
 #: consumer (analyze, validate, the monitor's diagnostics) names them from.
@@ -190,7 +191,19 @@ class ExactResult:
     plus: np.ndarray          # (E,) smallest delta > 0 reaching lambda_0 along +e
     minus: np.ndarray         # (E,) smallest |delta| along -e
     status: np.ndarray        # (E, 2) codes, see status_names
-    steps: np.ndarray         # (E, 2) certified steps used
+    steps: np.ndarray         # (E, 2) subdivision intervals / certified steps used
+    #: (E, 2) the certified enclosure of each direction's crossing: no crossing on [0, lower),
+    #: lambda_min < lambda_0 at upper (inf: no inside point certified); NaN = unresolved
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    method: np.ndarray | None = None  # (E,) 0 degree-4 search, 1 stepping, 2 shortcut
+
+    @property
+    def radius(self) -> np.ndarray:
+        """min(lower+, lower-): a certified radius of each element alone (NaN if unresolved)."""
+        if self.lower is None:
+            return np.full(len(self.plus), np.nan)
+        return np.minimum(self.lower[:, 0], self.lower[:, 1])
 
     @property
     def value(self) -> np.ndarray:
@@ -206,6 +219,18 @@ class ExactResult:
         return [(_EXACT_STATUS[a], _EXACT_STATUS[b]) for a, b in self.status]
 
 
+def certified_radius(taylor: np.ndarray, lower: np.ndarray | None
+                     ) -> tuple[np.ndarray, tuple[str, ...]]:
+    """The published certified radius of each element: the exact enclosure's lower end
+    (``lower`` = ExactResult.radius, same units) where it is available (both are certified:
+    the larger is), else the Taylor radius max(C, D'). One rule for evaluate and MarginModel."""
+    if lower is None:
+        return taylor, ("taylor",) * len(taylor)
+    use = np.isfinite(lower) & (lower > taylor) | (np.isinf(lower) & ~np.isinf(taylor))
+    out = np.where(use, lower, taylor)
+    return out, tuple("exact" if u else "taylor" for u in use)
+
+
 @dataclass(frozen=True)
 class Certified:
     """Everything one configuration yields (see the module docstring for value semantics)."""
@@ -219,6 +244,9 @@ class Certified:
     dlambda: np.ndarray        # (E,) right derivative of lambda_min (eq. 11, 14)
     first_order: np.ndarray    # (E,) the paper's margins
     certified: np.ndarray      # (E,)
+    #: (E,) which bound each certified radius is: "exact" (the lower end of the exact
+    #: enclosure) or "taylor" (max(C, D'), CERTIFIED.md §2, when no exact margin was computed)
+    certified_by: tuple[str, ...]
     exact: ExactResult | None
     box_scale: float
     box_scale_c: float
@@ -242,11 +270,14 @@ class Certified:
             "reason": self.box_reason}}
         exact, not_reached = (None, None) if ex is None else (ex.value, ex.not_reached)
         for i, name in enumerate(self.names):
-            row = {"name": name, "unit": self.units[i], "first_order": num(self.first_order[i]),
-                   "certified": num(self.certified[i])}
-            if exact is not None and not_reached is not None:
+            row: dict[str, Any] = {
+                "name": name, "unit": self.units[i], "first_order": num(self.first_order[i]),
+                   "certified": num(self.certified[i]), "certified_by": self.certified_by[i]}
+            if ex is not None and exact is not None and not_reached is not None:
                 row["exact"] = num(exact[i])
                 row["exact_not_reached"] = bool(not_reached[i])
+                # its own status per direction: an unresolved value is never "unbounded"
+                row["exact_status"] = list(ex.status_names()[i])
             out["elements"].append(row)
         return out
 
@@ -398,10 +429,12 @@ class CertifiedModel:
                 if lam_w < self.lambda_0:
                     outcome = "unsafe"
                     wit = Witness(wit_delta[:m], wit_delta[m:], lam_w)
+        ex = self.exact(q) if exact else None
+        radius, source = certified_radius(radius, None if ex is None else ex.radius)
         return Certified(
             lambda_min=float(eig[0]), lambda_0=self.lambda_0, eigenvalues=eig,
             repeated=mult > 1, names=self.names, units=self.units, dlambda=dl,
-            first_order=fo, certified=radius, exact=self.exact(q) if exact else None,
+            first_order=fo, certified=radius, certified_by=source, exact=ex,
             box_scale=scale, box_scale_c=float(box[1]), box_scale_d=float(box[2]),
             box_reason=self._box_reason(status), outcome=outcome, witness=wit)
 

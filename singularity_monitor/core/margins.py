@@ -28,7 +28,7 @@ import numpy as np
 
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core import schema as S
-from singularity_monitor.core.certified import CertifiedModel, Uncertainty
+from singularity_monitor.core.certified import CertifiedModel, Uncertainty, certified_radius
 from singularity_monitor.core.chain import Chain
 from singularity_monitor.core.defaults import DEFAULT_LAMBDA_0
 from singularity_monitor.core.elements import BASE, VIRTUAL_AXES, Element
@@ -250,6 +250,15 @@ class MarginModel:
     fields: tuple[S.OutputField, ...] = field(default_factory=lambda: S.FIELDS)
 
     def __post_init__(self) -> None:
+        self.locations = self._checked_locations()
+        self._build_kernel_chain()
+        self._build_elements()
+        self._build_certifier()
+        self._select_fields()
+        self.notes: tuple[ModelNote, ...] = self._notes()
+
+    def _checked_locations(self) -> tuple[str, ...]:
+        """The uncertainty locations (all when None), each a location of the chain, once."""
         chain, st = self.chain, self.settings
         locations = tuple(chain.locations) if st.locations is None else tuple(st.locations)
         for loc in locations:
@@ -259,7 +268,11 @@ class MarginModel:
                 raise ModelError(str(exc)) from None
         if len(set(locations)) != len(locations):
             raise ModelError("a location is listed twice")
-        self.locations = locations
+        return locations
+
+    def _build_kernel_chain(self) -> None:
+        """The kernels' chain and its static arrays."""
+        chain, st = self.chain, self.settings
         #: the chain the kernels evaluate: every length divided by length_scale, so its J is the
         #: physical one with the linear rows divided by length_scale (prismatic joints keep
         #: metres: their twists scale); the virtual translations of an uncertainty chain move
@@ -270,14 +283,24 @@ class MarginModel:
         self._real = self._arrays[4]
         self._rows = np.array(K.ROWS[st.rows], dtype=np.int64)
         self._reference = K.REFERENCES[st.reference]
-        self._locs = np.array([chain.location_index(loc) for loc in locations], dtype=np.int64)
+        self._locs = np.array([chain.location_index(loc) for loc in self.locations],
+                              dtype=np.int64)
         self._lambda_0 = float(st.lambda_0)
+
+    def _tool_locations(self) -> set[str]:
+        """Locations after the last joint (they move only the tool frame)."""
+        return {loc for loc in self.locations
+                if self.chain.location_index(loc) == self.chain.n}
+
+    def _build_elements(self) -> None:
+        """The elements (joints, then tx..rz of every location), their names and units."""
+        chain, locations = self.chain, self.locations
         # A geometry error after the last joint moves only the tool frame: it cannot change the
         # spatial Jacobian (every twist is upstream of it), so its bound is meaningless there.
-        # (On a chain of real joints affects_jacobian is set below from the one rule,
-        # constants.cannot_change; this is the fallback for chains without certificates.)
-        tool = {loc for loc in locations if chain.location_index(loc) == chain.n}
-        spatial = st.reference == "spatial"
+        # (On a chain of real joints affects_jacobian is set by _build_certifier from the one
+        # rule, constants.cannot_change; this is the fallback for chains without certificates.)
+        tool = self._tool_locations()
+        spatial = self.settings.reference == "spatial"
         self.elements: tuple[Element, ...] = tuple(
             [Element.joint(j.name, j.type) for j in chain.joints if not j.virtual]
             + [Element.virtual(loc, axis, affects_jacobian=not (spatial and loc in tool))
@@ -290,18 +313,21 @@ class MarginModel:
         #: physical units per kernel unit of each element: length_scale for the geometry
         #: translations (t* virtual joints), 1 for everything else; element outputs are
         #: converted with it (a length field times it, a per-length field divided by it)
+        scale = float(self.settings.length_scale)
         self.element_length = np.array([scale if e.is_virtual and e.is_translation else 1.0
                                         for e in self.elements])
         self._rescale = None
         if scale != 1.0:
             self._rescale = {f.name: self.element_length ** f.length_power
                              for f in self.fields if f.scope is S.Scope.ELEMENT}
-        #: the certified radii and box (CERTIFIED.md §2-4) on a chain of real joints (every
-        #: model the nodes and commands build; the augmented chains of the exact search have
-        #: virtual joints and need none)
+
+    def _build_certifier(self) -> None:
+        """The certified radii and box (CERTIFIED.md §2-4) on a chain of real joints (every
+        model the nodes and commands build; the augmented chains of the exact search have
+        virtual joints and need none), and affects_jacobian from its one rule."""
         self.certifier: CertifiedModel | None = None
         if bool(np.all(self.kernel_chain.is_real)):
-            self.certifier = CertifiedModel(self, st.uncertainty)
+            self.certifier = CertifiedModel(self, self.settings.uncertainty)
             self._tick_args = self.certifier.tick_args()
             # affects_jacobian by the one rule: K_e = 0 (constants.cannot_change) - the last
             # joint and the tool frame with the spatial reference, base translations with the
@@ -314,12 +340,15 @@ class MarginModel:
         self.virtual_elements = self.elements[self.n_joints:]
         self.virtual_affects = np.array([e.affects_jacobian for e in self.virtual_elements],
                                         dtype=bool)
+
+    def _select_fields(self) -> None:
+        """The output fields this model can compute, and their per-tick plumbing."""
         have = {"certified": self.certifier is not None,
-                "exact": self.certifier is not None and st.exact}
+                "exact": self.certifier is not None and self.settings.exact}
         self.fields = tuple(f for f in self.fields if f.needs is None or have[f.needs])
         self._computes = tuple((f.name, f.compute) for f in self.fields)
         #: (rows, chain joints, locations, elements): the per-tick buffers' sizes
-        self._sizes = (len(self._rows), chain.n, len(self._locs), len(self.elements))
+        self._sizes = (len(self._rows), self.chain.n, len(self._locs), len(self.elements))
         if self._rescale is not None:
             self._rescale = {k: v for k, v in self._rescale.items()
                              if any(f.name == k for f in self.fields)}
@@ -328,18 +357,21 @@ class MarginModel:
         self.columns = S.columns(self.elements, self.fields)
         #: the chain has fewer moving joints than task rows: J J^T is singular everywhere
         self.always_singular = self.n_joints < len(self._rows)
+
+    def _notes(self) -> tuple[ModelNote, ...]:
+        """What a user should know about this model (tool-frame errors, rank deficiency)."""
         notes = []
-        if spatial and tool:
+        if self.settings.reference == "spatial" and self._tool_locations():
             notes.append(ModelNote(
                 NoteCode.TOOL_FRAME, "a geometry error after the last joint (tool frame) "
                 "cannot change the spatial Jacobian: its dlambda is 0 and its margin unbounded"))
         if self.always_singular:
             notes.append(ModelNote(
                 NoteCode.RANK_DEFICIENT, f"the chain has {self.n_joints} moving joints but the "
-                f"task has {len(self._rows)} rows ({st.rows}): J J^T is rank-deficient, "
-                "lambda_min = 0 everywhere, always singular; choose rows=translation or rotation",
-                severity="warning"))
-        self.notes: tuple[ModelNote, ...] = tuple(notes)
+                f"task has {len(self._rows)} rows ({self.settings.rows}): J J^T is "
+                "rank-deficient, lambda_min = 0 everywhere, always singular; choose "
+                "rows=translation or rotation", severity="warning"))
+        return tuple(notes)
 
     @property
     def n(self) -> int:
@@ -414,8 +446,12 @@ class MarginModel:
             _check_finite(eig, dlambda)
         if radius is not None and math.isnan(radius.dot(radius)):  # radii: >= 0 or inf
             raise KinematicsError("the certified kernel gave NaN radii at this configuration")
-        exact = self.certifier.exact(q).value[None] / self.element_length \
-            if self.settings.exact and self.certifier is not None else None
+        exact = None
+        if self.settings.exact and self.certifier is not None:
+            ex = self.certifier.exact(q)
+            exact = ex.value[None] / self.element_length
+            if radius is not None:  # the exact enclosure's lower end, where it is the larger
+                radius = certified_radius(radius, ex.radius / self.element_length)[0]
         raw = S.Raw(eigenvalues=eig[None], multiplicity=np.array([mult]),
                     dlambda=dlambda[None], margin=margin[None],
                     certified=None if radius is None else radius[None],
@@ -455,8 +491,12 @@ class MarginModel:
             raise KinematicsError("the certified kernel gave NaN radii")
         exact = None
         if self.settings.exact and self.certifier is not None:
-            exact = np.array([self.certifier.exact(q).value for q in qs]).reshape(n_cfg, E) \
-                / self.element_length
+            found = [self.certifier.exact(q) for q in qs]
+            exact = np.array([ex.value for ex in found]).reshape(n_cfg, E) / self.element_length
+            if radius is not None:  # the exact enclosure's lower end, where it is the larger
+                lower = np.array([ex.radius for ex in found]).reshape(n_cfg, E)
+                radius = np.stack([certified_radius(r, lo / self.element_length)[0]
+                                   for r, lo in zip(radius, lower)])
         raw = S.Raw(eigenvalues=eig, multiplicity=mult,
                     dlambda=np.concatenate([dcol[:, real], dloc.reshape(n_cfg, -1)], axis=1),
                     margin=np.concatenate([mcol[:, real], mloc.reshape(n_cfg, -1)], axis=1),
