@@ -25,6 +25,8 @@ import numpy as np
 from singularity_monitor import resources
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core.certified import CertifiedModel, Uncertainty
+from singularity_monitor.core.kernels import exact_margins, exact_stepping
+from singularity_monitor.core.kernels.tick import tick_kernel
 from singularity_monitor.core.margins import MarginModel, MarginSettings
 from singularity_monitor.core.urdf import load_urdf
 
@@ -44,6 +46,38 @@ def per_call_us(fn, qs: np.ndarray, passes: int = 3) -> np.ndarray:
     return best
 
 
+def exact_side_by_side(cm: CertifiedModel, qs: np.ndarray, lam0s: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Per-configuration us of the exact margins of all elements: the degree-4 search
+    (kernels.exact_margins) and the stepping search it replaces (kernels.exact_stepping), run
+    alternately on the same configuration so both see the same machine load; and the
+    unresolved (NaN) directions of each."""
+    E = cm.size
+    which = np.ones(E, dtype=np.bool_)
+    tw, f0, t0_, pr, re = cm._arrays
+    args = (tw, f0, t0_, pr, re, cm._rows, cm._reference)
+    new_us, old_us = np.empty(len(qs)), np.empty(len(qs))
+    nan_new = nan_old = 0
+    clock = time.perf_counter_ns
+    for i, (q, lam0) in enumerate(zip(qs, lam0s)):
+        value, lower, upper = (np.empty((E, 2)) for _ in range(3))
+        status, steps = np.empty((E, 2), dtype=np.int64), np.empty((E, 2), dtype=np.int64)
+        method = np.empty(E, dtype=np.int64)
+        t1 = clock()
+        exact_margins.exact_kernel(q, *args, lam0, cm._locs, which, cm.cannot_change, np.pi,
+                                   1.0, cm.exact_tol, cm.exact_maxit, value, lower, upper,
+                                   status, steps, method)
+        new_us[i] = (clock() - t1) / 1e3
+        plus, minus = np.empty(E), np.empty(E)
+        t1 = clock()
+        exact_stepping.exact_kernel(q, *args, lam0, cm._locs, which, np.pi, 1.0, cm.exact_tol,
+                                    cm.exact_maxit, plus, minus, status, steps)
+        old_us[i] = (clock() - t1) / 1e3
+        nan_new += int(np.isnan(value).sum())
+        nan_old += int(np.isnan(plus).sum() + np.isnan(minus).sum())
+    return new_us, old_us, nan_new, nan_old
+
+
 def random_configurations(chain, rng: np.random.Generator, count: int) -> np.ndarray:
     lo = np.where(np.isfinite(chain.lower), chain.lower, -np.pi)
     hi = np.where(np.isfinite(chain.upper), chain.upper, np.pi)
@@ -54,6 +88,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=5000)
     parser.add_argument("--exact", type=int, default=300, help="configurations for exact")
+    parser.add_argument("--near", type=int, default=40,
+                        help="configurations for exact near the boundary (lambda_0 = "
+                        "lambda_min / 1.03)")
     parser.add_argument("--batch", type=int, default=200_000)
     parser.add_argument("--reference", default="spatial", choices=("spatial", "end_effector"))
     args = parser.parse_args()
@@ -86,20 +123,20 @@ def main() -> int:
         K.margins_kernel(q, tw, f0, t0_, pr, re, cm._rows, cm._reference, cm.lambda_0,
                          cm._locs, eig, dcol, mcol, dloc, mloc)
 
-    def tick_kernel(q):
+    def tick_call(q):
         tick_kernel(q, *targs, eig, dcol, mcol, dloc, mloc, radius, lamprime, box)
 
     rows = []
     for label, fn, data in (
             ("margins_kernel (today's tick kernel)", margins_kernel, outside),
-            ("tick_kernel: margins + 55 certified radii + box", tick_kernel, outside),
+            ("tick_kernel: margins + 55 certified radii + box", tick_call, outside),
             ("MarginModel.evaluate (today's tick)", model.evaluate, outside),
             ("CertifiedModel.evaluate, no witness", lambda q: cm.evaluate(
                 q, exact=False, witness=False), outside),
             ("CertifiedModel.evaluate + witness search", lambda q: cm.evaluate(
                 q, exact=False, witness=True), outside),
             ("margins_kernel, all configurations", margins_kernel, qs),
-            ("tick_kernel, all configurations", tick_kernel, qs)):
+            ("tick_kernel, all configurations", tick_call, qs)):
         t = per_call_us(fn, data)
         rows.append((label, np.median(t), np.percentile(t, 90)))
     med = {r[0]: r[1] for r in rows}
@@ -112,6 +149,10 @@ def main() -> int:
         ex_ms.append((time.perf_counter() - t1) * 1e3)
         steps.append(res.steps.sum())
     ex_ms = np.array(ex_ms)
+
+    lam = model.evaluate_batch(outside).lambda_min
+    uni = exact_side_by_side(cm, outside[:args.exact], np.full(args.exact, cm.lambda_0))
+    near = exact_side_by_side(cm, outside[:args.near], lam[:args.near] / 1.03)
 
     def throughput(fn) -> float:
         runs = []
@@ -147,6 +188,15 @@ def main() -> int:
     print(f"{'exact margins, all 55 elements (one thread)':<58}{np.median(ex_ms):>7.2f} ms"
           f"{np.percentile(ex_ms, 90):>7.2f} ms   (target <= 2 ms; max {ex_ms.max():.2f} ms, "
           f"median {int(np.median(steps))} certified steps)")
+    print()
+    print(f"{'exact margins kernel, all 55 elements, us per configuration':<58}"
+          f"{'degree-4':>12}{'stepping':>12}{'ratio':>8}{'NaN':>10}")
+    for label, (new_us, old_us, nan_new, nan_old) in (
+            (f"  uniform ({len(uni[0])} configurations)", uni),
+            (f"  near the boundary ({len(near[0])}, lambda_min = 1.03 lambda_0)", near)):
+        print(f"{label:<58}{np.median(new_us):>9.0f} us{np.median(old_us):>9.0f} us"
+              f"{np.median(old_us) / np.median(new_us):>7.1f}x{nan_new:>5}/{nan_old:<4}")
+    print(f"{'  (target <= 100 us per configuration for the degree-4 search)':<58}")
     print()
     print(f"{'batched, ' + format(args.batch, ',') + ' configurations':<58}{'ticks/s':>12}")
     print(f"{'MarginModel.evaluate_batch (today)':<58}{thr_m:>12,.0f}")

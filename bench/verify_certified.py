@@ -34,6 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))
 
+from exact_cases import Case
 from independent import IndependentArm, box_samples, segment_samples
 from robots import arm_case, our_chain, random_configurations
 
@@ -170,6 +171,38 @@ def run_case(name: str, ref: str, args, rng: np.random.Generator, budget: int) -
     return out
 
 
+def exact_enclosures(name: str, ref: str, budget: int, rng: np.random.Generator) -> dict:
+    """The degree-4 exact margins' enclosures [lo, hi] (EXACT_MARGINS.md §2): samples of
+    [0, lo) of every element and direction (uniform, and geometric up to lo) with an independent
+    lambda_min below lambda_0 are violations, as is an hi where it is not below; lambda_0 is
+    placed at 0.5 / 0.9 / 0.99 of lambda_min so that crossings are near."""
+    case = Case(name, ref, "full")
+    n = case.chain.n
+    samples = violations = hi_violations = crossings = 0
+    while samples < budget:
+        q = random_configurations(case.chain, rng, 1)[0]
+        lam_q = case.lam(q, 0, np.zeros(1))[0]
+        for frac in (0.5, 0.9, 0.99):
+            lam0 = frac * lam_q
+            value, lower, upper, status, method = case.exact(q, lam0)
+            for e in range(case.E):
+                rotation = (e >= n and (e - n) % 6 >= 3) or (e < n and
+                                                             not case.chain.is_prismatic[e])
+                for side, sign in ((0, 1.0), (1, -1.0)):
+                    top = min(lower[e, side], math.pi if rotation else 1.0)
+                    d = np.concatenate([rng.uniform(0, top, 200),
+                                        top * (1 - np.geomspace(1e-12, 0.5, 56))])
+                    lam = case.lam(q, e, sign * d)
+                    violations += int((lam < lam0 - 1e-11 * max(1.0, lam_q)).sum())
+                    samples += len(d)
+                    if math.isfinite(upper[e, side]):
+                        crossings += 1
+                        at = case.lam(q, e, np.array([sign * upper[e, side]]))[0]
+                        hi_violations += int(at >= lam0 + 1e-11)
+    return {"name": name, "ref": ref, "samples": samples, "violations": violations,
+            "hi_violations": hi_violations, "crossings": crossings}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=float, default=1e7, help="Monte-Carlo samples in all")
@@ -180,10 +213,13 @@ def main() -> int:
     parser.add_argument("--translation", type=float, default=0.001,
                         help="m per m of the arm's zero-pose tip distance")
     parser.add_argument("--rotation", type=float, default=0.002, help="rad")
+    parser.add_argument("--exact-samples", type=float, default=1e7,
+                        help="Monte-Carlo samples of the exact enclosures in all")
     parser.add_argument("--quick", action="store_true", help="1e5 samples, 60 configurations")
     args = parser.parse_args()
     if args.quick:
         args.samples, args.configs, args.adversary = 1e5, 60, 3
+        args.exact_samples = 1e5
     rng = np.random.default_rng(2026)
     cases = [(a, r) for a in ARMS for r in REFS]
     budget = int(args.samples) // len(cases) + 1
@@ -222,7 +258,22 @@ def main() -> int:
           "margin > exact, all joints / bottleneck joint; adv box / adv rad: largest fraction of "
           "lambda - lambda_0 the adversary consumed inside a certified box / a certified radius "
           "(< 1: it never reached lambda_0); cert/not/unsafe: box outcomes outside D")
-    return 0 if viol == 0 and adv == 0 else 1
+    ex_cases = [(a, r) for a in ARMS for r in REFS]
+    ex_budget = int(args.exact_samples) // len(ex_cases) + 1
+    t0 = time.perf_counter()
+    exact = [exact_enclosures(a, r, ex_budget, rng) for a, r in ex_cases]
+    print()
+    print(f"exact enclosures [lo, hi] ({time.perf_counter() - t0:.0f} s)")
+    print(f"{'arm':<10}{'reference':<14}{'samples':>12}{'viol.':>7}{'crossings':>10}"
+          f"{'hi viol.':>9}")
+    ex_viol = 0
+    for r in exact:
+        ex_viol += r["violations"] + r["hi_violations"]
+        print(f"{r['name']:<10}{r['ref']:<14}{r['samples']:>12,}{r['violations']:>7}"
+              f"{r['crossings']:>10}{r['hi_violations']:>9}")
+    print(f"exact-enclosure samples: {sum(r['samples'] for r in exact):,}; violations: "
+          f"{ex_viol} (must be 0)")
+    return 0 if viol == 0 and adv == 0 and ex_viol == 0 else 1
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ from singularity_monitor.core.kernels.common import (
     EXACT_TOUCH,
     SAFETY,
 )
-from singularity_monitor.core.kernels.exact_stepping import _exact_direction_certified
+from singularity_monitor.core.kernels.exact_stepping import exact_direction_certified
 from singularity_monitor.core.kernels.radii import single_radius, spectrum
 
 pytestmark = pytest.mark.slow
@@ -1001,7 +1001,7 @@ def test_single_radius_equals_the_vectorised_radii(name, ref, rows):
 @pytest.mark.parametrize("name,ref,rows", [("pr2", "spatial", "full"),
                                            ("generated", "end_effector", "full")])
 def test_exact_fallback_finds_the_same_crossings(name, ref, rows):
-    """_exact_direction_certified (the exact search's fallback, reached only when the
+    """exact_direction_certified (the exact search's fallback, reached only when the
     interpolant disagrees with the direct determinant, i.e. never in the other tests), run
     directly on every joint both ways: the main search's margins (to a few tol, never above),
     and each is a crossing of the independent lambda_min (above lambda_0 on a dense scan
@@ -1023,7 +1023,7 @@ def test_exact_fallback_finds_the_same_crossings(name, ref, rows):
         for c in range(n):
             rng_c = cm.uncertainty.translation_range if prismatic[c] else math.pi
             for sign, main in ((1.0, ex.plus[c]), (-1.0, ex.minus[c])):
-                val, status, _ = _exact_direction_certified(
+                val, status, _ = exact_direction_certified(
                     jac, p0, np.ascontiguousarray(jac[:, c]), c + 1, bool(prismatic[c]), sign,
                     refc, rows_i, lam0, rng_c, cm.exact_tol, cm.exact_maxit, 0.0)
                 if math.isinf(main):

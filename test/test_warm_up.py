@@ -18,12 +18,13 @@ import json
 import numpy as np
 from singularity_monitor import resources
 from singularity_monitor.core import kinematics as K
-from singularity_monitor.core.kernels import exact_stepping as KX, tick as KT, witness as KW
+from singularity_monitor.core.kernels import exact_margins as KM, exact_stepping as KX
+from singularity_monitor.core.kernels import tick as KT, witness as KW
 from singularity_monitor.live.monitor_state import MonitorConfig, MonitorState, warm_up
 
 def signatures():
     out = {}
-    for mod in (KT, KX, KW, K):
+    for mod in (KT, KM, KX, KW, K):
         for name in dir(mod):
             f = getattr(mod, name)
             if hasattr(f, "signatures") and hasattr(f, "py_func"):
@@ -51,5 +52,5 @@ def test_every_kernel_of_a_tick_and_the_slow_thread_is_compiled_at_start_up():
     got = json.loads(out.stdout.strip().splitlines()[-1])
     grew = {k: (v, got["after"][k]) for k, v in got["before"].items() if got["after"][k] > v}
     assert not grew, f"compiled on the first message, not at start-up: {grew}"
-    for name in ("tick.tick_kernel", "exact_stepping.exact_kernel", "witness.witness_kernel"):
+    for name in ("tick.tick_kernel", "exact_margins.exact_kernel", "witness.witness_kernel"):
         assert got["before"][f"singularity_monitor.core.kernels.{name}"] >= 1

@@ -28,17 +28,38 @@ from singularity_monitor.core.certified import EXACT_MAXIT as MAXIT
 from singularity_monitor.core.certified import EXACT_TOL as TOL
 from singularity_monitor.core.elements import VIRTUAL_AXES
 from singularity_monitor.core.kernels.common import EXACT_UNRESOLVED
-from singularity_monitor.core.kernels.exact_stepping import exact_columns_kernel, exact_kernel
+from singularity_monitor.core.kernels.exact_margins import exact_kernel
+from singularity_monitor.core.kernels.exact_stepping import exact_columns_kernel
 from singularity_monitor.core.margins import MarginModel
 from singularity_monitor.errors import ModelError
 
-__all__ = ["ExactMargins", "ExactSolver", "MAXIT", "RANGE_ROT", "RANGE_TRANS", "TOL"]
+__all__ = ["ExactMargins", "ExactSearch", "ExactSolver", "MAXIT", "RANGE_ROT", "RANGE_TRANS",
+           "RANGE_TRANS_MAX", "TOL"]
 
 RANGE_ROT = math.pi   # rad
 RANGE_TRANS = 1.0     # m
+#: The largest translation range accepted (m; the monitor's translation_range maximum): the one
+#: test_exact_trig.py checks against a dense independent scan.
+RANGE_TRANS_MAX = 1e3
 # TOL (1e-10, the width of the final bracket around the first crossing, rad or m) and MAXIT
 # (certified steps per direction before a NaN, never reached in tests) are certified.EXACT_TOL
 # and certified.EXACT_MAXIT: one definition, which CertifiedModel's defaults use too
+
+
+@dataclass(frozen=True)
+class ExactSearch:
+    """Every output of the exact kernel, per element and direction (E, 2; 0 = +, 1 = -):
+    ``value`` the published margin; [``lower``, ``upper``] its certified enclosure (no crossing
+    on [0, lower); lambda_min < lambda_0 at upper, inf when no such point was certified);
+    ``status`` kernels.common.EXACT_* codes; ``steps``; ``method`` (E,) 0 = the degree-4 search,
+    1 = the stepping fallback, 2 = a shortcut (cannot change J, inside the region, a copy)."""
+
+    value: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    status: np.ndarray
+    steps: np.ndarray
+    method: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -71,6 +92,9 @@ class ExactSolver:
             raise ModelError("the search ranges must be positive")
         if not (math.isfinite(range_rot) and math.isfinite(range_trans)):
             raise ModelError("the search ranges must be finite")
+        if range_trans > RANGE_TRANS_MAX:
+            raise ModelError(f"translation_range must be <= {RANGE_TRANS_MAX:g} m (the largest "
+                             f"range the exact search is proven at), got {range_trans:g}")
         if not (tol > 0 and math.isfinite(tol)):
             raise ModelError("tol must be a finite number > 0")
         self.model = model
@@ -97,13 +121,20 @@ class ExactSolver:
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(plus, minus, status, steps) of the elements in ``which`` (physical units): the
         joints first, then the six virtual joints of each location in ``locs``."""
+        res = self._search(q, locs, which)
+        return res.value[:, 0], res.value[:, 1], res.status, res.steps
+
+    def _search(self, q: np.ndarray, locs: np.ndarray, which: np.ndarray) -> ExactSearch:
+        """Every output of the exact kernel for the elements in ``which`` (physical units)."""
         q = self._plain._check(np.asarray(q, dtype=np.float64).reshape(-1))
         E = len(which)
-        plus, minus = np.full(E, np.nan), np.full(E, np.nan)
+        value, lower, upper = (np.full((E, 2), np.nan) for _ in range(3))
         status = np.full((E, 2), EXACT_UNRESOLVED, dtype=np.int64)
         steps = np.zeros((E, 2), dtype=np.int64)
+        method = np.full(E, -1, dtype=np.int64)
         twists, frames0, tip0, prismatic, real = self._arrays
         which = np.ascontiguousarray(which, dtype=np.bool_)
+        cannot = self._cannot_change(locs, E)
         n = self.model.chain.n
         # prismatic joints move in metres, geometry translations in the scaled unit: with a
         # length_scale the two get their own search range (one kernel call each)
@@ -113,10 +144,27 @@ class ExactSolver:
             rng = self.range_trans if k == 0 else self.range_trans / self._scale
             if mask.any():
                 exact_kernel(q, twists, frames0, tip0, prismatic, real, self._rows,
-                                self._reference, self.lambda_0, locs, mask, self.range_rot,
-                                rng, self.tol, self.maxit, plus, minus, status, steps)
-        length = self._element_length(locs, E)
-        return plus * length, minus * length, status, steps
+                             self._reference, self.lambda_0, locs, mask, cannot, self.range_rot,
+                             rng, self.tol, self.maxit, value, lower, upper, status, steps,
+                             method)
+        length = self._element_length(locs, E)[:, None]
+        return ExactSearch(value * length, lower * length, upper * length, status, steps,
+                           method)
+
+    def _cannot_change(self, locs: np.ndarray, E: int) -> np.ndarray:
+        """K_e = 0 (constants.cannot_change, as MarginModel's elements carry it) for the joints
+        and the virtual joints of ``locs``; a location the model has no elements for: False
+        (searched; the search finds such an element's inf itself)."""
+        n = self.model.chain.n
+        out = np.zeros(E, dtype=np.bool_)
+        out[:n] = [not e.affects_jacobian for e in self.model.joint_elements]
+        mine = {self._idx[loc]: i for i, loc in enumerate(self.model.locations)}
+        for li, loc in enumerate(locs):
+            i = mine.get(int(loc))
+            if i is not None:
+                out[n + 6 * li:n + 6 * li + 6] = [not e.affects_jacobian for e in
+                                                  self.model.virtual_elements[6 * i:6 * i + 6]]
+        return out
 
     def _element_length(self, locs: np.ndarray, E: int) -> np.ndarray:
         """element_length for the joints and the virtual joints of ``locs``."""
@@ -133,8 +181,9 @@ class ExactSolver:
         E = self.model.n_joints + 6 * len(self._locs)
         mask = np.zeros(E, dtype=np.bool_)
         mask[list(range(E)) if which is None else [int(i) for i in which]] = True
-        plus, minus, status, steps = self._run(q, self._locs, mask)
-        return ExactResult(plus, minus, status, steps)
+        res = self._search(q, self._locs, mask)
+        return ExactResult(res.value[:, 0], res.value[:, 1], res.status, res.steps, res.lower,
+                           res.upper, res.method)
 
     def joints(self, q: np.ndarray, joints: Sequence[int] | None = None
                ) -> tuple[np.ndarray, np.ndarray]:

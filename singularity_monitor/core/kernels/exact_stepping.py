@@ -95,7 +95,7 @@ def _point(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation: b
 
 
 @jit
-def _lambda_at(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation: bool,
+def lambda_at(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation: bool,
                d: float, reference: int, rows: np.ndarray, jh: np.ndarray,
                gh: np.ndarray) -> float:
     """lambda_min(G(d)) alone (probes and the polish)."""
@@ -127,6 +127,12 @@ def _det_shifted(jh: np.ndarray, rows: np.ndarray, lam0: float) -> float:
             a[i, j] = s
             a[j, i] = s
         a[i, i] -= lam0
+    return lu_det(a, nr)
+
+
+@jit
+def lu_det(a: np.ndarray, nr: int) -> float:
+    """det by elimination with partial pivoting (destroys a)."""
     det = 1.0
     for col in range(nr):
         piv = col
@@ -153,8 +159,8 @@ def _det_shifted(jh: np.ndarray, rows: np.ndarray, lam0: float) -> float:
 
 
 @jit
-def _f_direct(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation: bool,
-              d: float, reference: int, rows: np.ndarray, lam0: float, jh: np.ndarray,
+def f_direct(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation: bool,
+             d: float, reference: int, rows: np.ndarray, lam0: float, jh: np.ndarray,
               gh: np.ndarray) -> float:
     """f(d) = det(G(d) - lambda_0 I) moving element e alone by d."""
     _path_point(J0, p0, g, k, translation, d, reference, jh, gh)
@@ -236,7 +242,7 @@ def _poly_taylor(c: np.ndarray, u: float, sign: float, t: np.ndarray) -> None:
 
 
 @jit
-def _exact_direction_certified(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int,
+def exact_direction_certified(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int,
                                translation: bool, sign: float, reference: int,
                                rows: np.ndarray, lam0: float, rng: float, tol: float,
                                maxit: int, start: float) -> tuple:
@@ -271,7 +277,7 @@ def _exact_direction_certified(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k:
             return math.inf, EXACT_NOT_REACHED, it + 1
         if h < 0.25 * tol:
             probe = min(pos + 0.5 * tol, rng)
-            fp = _lambda_at(J0, p0, g, k, translation, sign * probe, reference, rows, jh,
+            fp = lambda_at(J0, p0, g, k, translation, sign * probe, reference, rows, jh,
                             gh) - lam0
             if fp < 0.0:
                 val = pos + f * (probe - pos) / (f - fp) if f > 0.0 else pos
@@ -311,7 +317,7 @@ def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, transla
     ever skipped, however narrow. A step below tol / 4 triggers a probe at + tol / 2; the
     bracket is confirmed on the direct determinant and polished by regula falsi on it. If the
     interpolant disagrees with two direct checks, or a bracket fails the direct test, that
-    direction falls back to :func:`_exact_direction_certified`.
+    direction falls back to :func:`exact_direction_certified`.
     out[0] (+), out[1] (-): the margin, inf when not reached within rng.
     """
     n = J0.shape[1]
@@ -327,7 +333,7 @@ def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, transla
         M = 2 * D + 1
         vals = np.empty(M)
         for j in range(M):
-            vals[j] = _f_direct(J0, p0, g, k, translation, 2.0 * math.pi * j / M, reference,
+            vals[j] = f_direct(J0, p0, g, k, translation, 2.0 * math.pi * j / M, reference,
                                 rows, lam0, jh, gh)
             scale = max(scale, abs(vals[j]))
         for kk in range(D + 1):
@@ -354,7 +360,7 @@ def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, transla
         vals = np.empty(M)
         for j in range(M):
             u = math.cos(math.pi * (j + 0.5) / M)
-            vals[j] = _f_direct(J0, p0, g, k, translation, rng * u, reference, rows, lam0,
+            vals[j] = f_direct(J0, p0, g, k, translation, rng * u, reference, rows, lam0,
                                 jh, gh)
             scale = max(scale, abs(vals[j]))
         cheb = np.empty(M)
@@ -392,7 +398,7 @@ def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, transla
             _trig_taylor(coef_a, coef_b, d, 0, 1.0, t)
         else:
             _poly_taylor(coef_a, d / rng, 1.0, t)
-        fd = _f_direct(J0, p0, g, k, translation, d, reference, rows, lam0, jh, gh)
+        fd = f_direct(J0, p0, g, k, translation, d, reference, rows, lam0, jh, gh)
         if abs(t[0] - fd) > 1e-9 * scale:
             ok = False
     touch = 1e-13 * scale
@@ -414,7 +420,7 @@ def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, transla
                 if t[0] <= touch:
                     # f within rounding of 0: a touch if lambda_min itself is at lambda_0,
                     # else the polynomial has run out of digits: certified steps from here
-                    lm = _lambda_at(J0, p0, g, k, translation, sign * pos * unit, reference,
+                    lm = lambda_at(J0, p0, g, k, translation, sign * pos * unit, reference,
                                     rows, jh, gh)
                     if lm - lam0 <= SAFETY * max(1.0, lam0):
                         out[side] = pos * unit
@@ -430,9 +436,9 @@ def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, transla
                 if h < 0.25 * tol_u:
                     probe = min(pos + 0.5 * tol_u, hmax)
                     lo_d, hi_d = sign * pos * unit, sign * probe * unit
-                    fl = _f_direct(J0, p0, g, k, translation, lo_d, reference, rows, lam0,
+                    fl = f_direct(J0, p0, g, k, translation, lo_d, reference, rows, lam0,
                                    jh, gh)
-                    fh = _f_direct(J0, p0, g, k, translation, hi_d, reference, rows, lam0,
+                    fh = f_direct(J0, p0, g, k, translation, hi_d, reference, rows, lam0,
                                    jh, gh)
                     if fh <= 0.0 < fl:
                         out[side] = (pos + fl * (probe - pos) / (fl - fh)) * unit
@@ -445,7 +451,7 @@ def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, transla
                 pos += h
         if not done:
             start = pos * unit if ok else 0.0
-            val, st, sp = _exact_direction_certified(J0, p0, g, k, translation, sign, reference,
+            val, st, sp = exact_direction_certified(J0, p0, g, k, translation, sign, reference,
                                                      rows, lam0, rng, tol, maxit, start)
             out[side] = val
             status[side] = st
@@ -475,7 +481,7 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     out = np.empty(2)
     st = np.empty(2, dtype=np.int64)
     sp = np.empty(2, dtype=np.int64)
-    lam_min = _lambda_at(jac, p0, jac[:, 0].copy(), m, False, 0.0, reference, rows,
+    lam_min = lambda_at(jac, p0, jac[:, 0].copy(), m, False, 0.0, reference, rows,
                          np.empty((6, m)), np.empty(6))
     for e in range(m + 6 * nl):
         if not which[e]:
@@ -545,7 +551,7 @@ def exact_columns_kernel(x: np.ndarray, twists: np.ndarray, frames0: np.ndarray,
     out = np.empty(2)
     st = np.empty(2, dtype=np.int64)
     sp = np.empty(2, dtype=np.int64)
-    lam_min = _lambda_at(J0, p0, J0[:, 0].copy(), nreal, False, 0.0, reference, rows,
+    lam_min = lambda_at(J0, p0, J0[:, 0].copy(), nreal, False, 0.0, reference, rows,
                          np.empty((6, nreal)), np.empty(6))
     for i in range(cols.shape[0]):
         c = cols[i]

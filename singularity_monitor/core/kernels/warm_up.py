@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from singularity_monitor.core.kernels.common import BOX_OK
-from singularity_monitor.core.kernels.exact_stepping import exact_kernel
+from singularity_monitor.core.kernels.exact_margins import exact_kernel
 from singularity_monitor.core.kernels.radii import pack_certified
 from singularity_monitor.core.kernels.tick import tick_batch_kernel, tick_kernel
 from singularity_monitor.core.kernels.witness import witness_kernel
@@ -34,9 +34,11 @@ def warm_up() -> None:
     tick_batch_kernel(q[None], *args, np.empty((1, 3)), np.empty((1, 2)), np.empty((1, 2)),
                       np.empty((1, 1, 6)), np.empty((1, 1, 6)), np.empty((1, E)),
                       np.empty((1, 0)), np.empty((1, 4)), np.empty(1, dtype=np.int64))
+    ones = np.ones((E, 2))
     exact_kernel(q, twists, frames0, tip0, prismatic, real, rows, 0, 0.01, locs,
-                 np.ones(E, dtype=np.bool_), math.pi, 1.0, 1e-10, 100, np.empty(E),
-                 np.empty(E), np.empty((E, 2), dtype=np.int64), np.empty((E, 2), dtype=np.int64))
+                 np.ones(E, dtype=np.bool_), np.zeros(E, dtype=np.bool_), math.pi, 1.0, 1e-10,
+                 100, ones.copy(), ones.copy(), ones.copy(), np.empty((E, 2), dtype=np.int64),
+                 np.empty((E, 2), dtype=np.int64), np.empty(E, dtype=np.int64))
     # the monitor's slow thread: the witness search on the chain itself taken as augmented
     cols = np.arange(2, dtype=np.int64)
     witness_kernel(q, cols, cols, twists, frames0, tip0, prismatic, real, rows, 0, 0.01,
