@@ -6,7 +6,7 @@ joint limits with lambda_min > lambda_0 (lambda_0 = 0.01, spatial J, rows full, 
 uncertainty location), with 0.002 rad per joint, 1 mm per translation and 0.002 rad per
 rotation:
 
-* s_c: the certified box scale, today's (max of bounds C and D', CERTIFIED.md §2), the
+* s_c: the certified box scale, today's (max of bounds C and D', docs/derivation.md §2), the
   congruence certificate alone (core/kernels/box_congruence.py) and the published one (the max);
 * s_u: the smallest scale at which an adversarial search finds a point inside the region:
   multi-start L-BFGS-B (the first-order worst corner, random vertices) minimising lambda_min

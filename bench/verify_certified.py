@@ -241,7 +241,7 @@ def verify_box(args, rng: np.random.Generator) -> tuple[list[str], int]:
 
 
 def exact_enclosures(name: str, ref: str, budget: int, rng: np.random.Generator) -> dict:
-    """The degree-4 exact margins' enclosures [lo, hi] (EXACT_MARGINS.md §2): samples of
+    """The degree-4 exact margins' enclosures [lo, hi] (docs/certified.md §2): samples of
     [0, lo) of every element and direction (uniform, and geometric up to lo) with an independent
     lambda_min below lambda_0 are violations, as is an hi where it is not below; lambda_0 is
     placed at 0.5 / 0.9 / 0.99 of lambda_min so that crossings are near."""

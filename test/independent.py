@@ -140,7 +140,7 @@ def _rot(axis: np.ndarray, theta: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------
-# Sample sets of the Monte-Carlo proofs (CERTIFIED.md §2): error vectors in element order
+# Sample sets of the Monte-Carlo proofs (docs/derivation.md §2): error vectors in element order
 # (joints, then six virtual joints per location).
 
 

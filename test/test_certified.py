@@ -1,4 +1,4 @@
-"""Certified radii, certified boxes, witnesses and the formulas behind them (CERTIFIED.md §2-§4,
+"""Certified radii, certified boxes, witnesses and the formulas behind them (derivation.md §2-§4,
 issue 9), proven by Monte Carlo against an independent lambda_min.
 
 The independent side is test/independent.py (plain numpy, URDF convention, no twists; itself
@@ -147,7 +147,7 @@ def test_certified_radii_and_boxes_hold(name, ref, rows):
     for q in qs:
         res = cm.evaluate(q, exact=True)
         assert not res.singular and np.all(res.certified >= 0)
-        # a certified radius never exceeds the exact margin (CERTIFIED.md §1-2): where the
+        # a certified radius never exceeds the exact margin (docs/derivation.md §1-2): where the
         # exact margin is finite the radius is at most it (an inf radius there is wrong too)
         ex = res.exact.value
         fin = np.isfinite(ex)
@@ -180,7 +180,7 @@ def test_monte_carlo_sample_count():
 @pytest.mark.parametrize("name", ["pr2", "ur5", "panda"])
 def test_planted_wrong_certificate_is_caught(name):
     """The first-order margins (eq. 9, 14) used as radii, and a box scale that keeps every
-    error within its own first-order margin (min_e gamma_e / w_e: the misuse CERTIFIED.md
+    error within its own first-order margin (min_e gamma_e / w_e: the misuse docs/derivation.md
     measures entering the region in > 99 % of configurations), are caught by the same
     harness."""
     cm, lam0, qs = case(name, "spatial", "full")
@@ -348,7 +348,7 @@ def _second_fd(ia, q, v0, ref, rows, e, f, n, h=1e-4):
 @pytest.mark.parametrize("name", ["pr2", "generated"])
 @pytest.mark.parametrize("ref, rows", [c for c in ACCEPTED if c[1] != "rotation"])
 def test_second_derivative_bounds(name, ref, rows):
-    """CERTIFIED.md §3: ||d2J/de2||_F <= N_ee along e's own path (the configuration-specific
+    """docs/derivation.md §3: ||d2J/de2||_F <= N_ee along e's own path (the configuration-specific
     bound the single radii use), ||d2J/de df||_F <= N0_ef at zero geometry error, and
     sum w_e w_f ||d2J/de df||_F <= b0 + s b1 anywhere in the box of scale s."""
     chain, ia = arm(name)
@@ -390,7 +390,7 @@ def test_second_derivative_bounds(name, ref, rows):
 @pytest.mark.parametrize("name", MC_ARMS)
 def test_distance_bounds_hold(name):
     """Lambda0_e >= the distance of a rotation element's axis from the base origin and
-    Lambda0_tip_e >= its distance to the tip, over random configurations (CERTIFIED.md §3)."""
+    Lambda0_tip_e >= its distance to the tip, over random configurations (docs/derivation.md §3)."""
     chain, ia = arm(name)
     cm, _, _ = case(name, "spatial", "full")
     c = cm.constants
@@ -454,7 +454,7 @@ def test_first_order_outputs_equal_margin_model():
 
 def test_bounds_c_and_dprime_are_certified():
     """bound_c solves s a + s^2/2 (b0 + s b1) <= rho from below; bound_dprime never exceeds
-    the scale where D' (as CERTIFIED.md states it) stops holding, and passes it."""
+    the scale where D' (as docs/derivation.md states it) stops holding, and passes it."""
     rng = np.random.default_rng(3)
     for _ in range(3000):
         r = int(rng.choice([3, 6]))

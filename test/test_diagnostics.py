@@ -159,7 +159,7 @@ def test_margin_below_uncertainty_warns(state, pr2_chain):
 
 
 def test_first_order_above_but_not_certified_warns(state):
-    """A first-order margin above the stated error is no guarantee (CERTIFIED.md §1): the
+    """A first-order margin above the stated error is no guarantee (docs/derivation.md §1): the
     status is OK only when the certified radius covers it (certified radii: test_certified)."""
     m = state.on_joint_state(names(state), Q_OK, now=0.0)
     nj = state.model.n_joints

@@ -1,4 +1,4 @@
-"""Exact margins (CERTIFIED.md §1: certified steps on the exact determinant polynomial, polished
+"""Exact margins (derivation.md §1: certified steps on the exact determinant polynomial, polished
 to 1e-10) against dense scans of Pinocchio's lambda_min along the direction (independent
 kinematics), refined to a root by brentq; a perturbed starting geometry; a constructed dip
 narrower than the old grid's step."""

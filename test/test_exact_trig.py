@@ -1,4 +1,4 @@
-"""The degree-4 exact margins (EXACT_MARGINS.md §2) and their certified enclosures [lo, hi],
+"""The degree-4 exact margins (docs/certified.md §2) and their certified enclosures [lo, hi],
 against independent kinematics (test/independent.py: plain numpy from the URDF text).
 
 * Monte Carlo (>= 10^5 samples): no sample of [0, lo) is inside the region, lambda_min < lambda_0

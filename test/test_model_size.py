@@ -1,6 +1,6 @@
 """Bounded model size (issue 16): the certified constants in O(E^2) memory, and a joint limit.
 
-The reference for the constants is the direct per-column sum of CERTIFIED.md §3 (the (E, E, n)
+The reference for the constants is the direct per-column sum of docs/derivation.md §3 (the (E, E, n)
 table the package used up to issue 16, kept here verbatim as the independent side): the new
 expanded sums must give the same N0, N1 and K on every test arm, for both references and every
 row choice, to 1e-15 relative (bit-for-bit where the sums happen to round alike).

@@ -287,7 +287,7 @@ class Certified:
     first_order: np.ndarray    # (E,) the paper's margins
     certified: np.ndarray      # (E,)
     #: (E,) which bound each certified radius is: "exact" (the lower end of the exact
-    #: enclosure) or "taylor" (max(C, D'), CERTIFIED.md §2, when no exact margin was computed)
+    #: enclosure) or "taylor" (max(C, D'), docs/derivation.md §2, when no exact margin was computed)
     certified_by: tuple[str, ...]
     exact: ExactResult | None
     box_scale: float

@@ -1,5 +1,5 @@
 """First root of a polynomial on [0, 1] from its Bernstein coefficients, with a rigorous error
-allowance (EXACT_MARGINS.md §2, items 7-9).
+allowance (docs/certified.md §2, items 7-9).
 
 ``e`` bounds the Bernstein coefficients of the difference between the computed polynomial and
 the true one; de Casteljau subdivision is a convex combination, so it bounds them on every

@@ -1,4 +1,4 @@
-"""The scalar bounds C and D' of CERTIFIED.md §2.
+"""The scalar bounds C and D' of docs/derivation.md §2.
 
 A certified radius from the gap lambda_1 - lambda_0, the first derivative and a bound on the
 second (the D' relaxation, with its bisection check).
@@ -12,7 +12,7 @@ import numpy as np
 from singularity_monitor.core.kernels.common import SHRINK, inline, jit
 
 # ----------------------------------------------------------------------------------------------
-# Scalar bounds C and D' (CERTIFIED.md §2)
+# Scalar bounds C and D' (docs/derivation.md §2)
 
 
 @inline
@@ -47,7 +47,7 @@ def bound_c(rho: float, a: float, b0: float, b1: float) -> float:
 @jit
 def dprime_holds(s: float, delta: float, L: float, a: float, b0: float, b1: float,
                  bk: np.ndarray, lam: np.ndarray, lam0: float) -> bool:
-    """Bound D' at scale s exactly as CERTIFIED.md §2 states it (Schur complement test).
+    """Bound D' at scale s exactly as docs/derivation.md §2 states it (Schur complement test).
 
     rem = 1/2 s^2 b(s), m = s a + rem, kappa = m / sigma_2, T = (sigma_max + sigma_1) rem + m^2;
     certified if kappa < 1, (1 - kappa)^2 lambda_k > lambda_0 for k >= 2 and
@@ -142,7 +142,7 @@ def _dprime_upper(delta: float, L: float, a: float, b0: float, b1: float, lam: n
 @jit
 def bound_dprime(delta: float, L: float, a: float, b0: float, b1: float, bk: np.ndarray,
                  lam: np.ndarray, lam0: float, evals: int) -> float:
-    """Bound D' (CERTIFIED.md §2): a certified scale, approaching the largest one. As s -> 0 the
+    """Bound D' (derivation.md §2): a certified scale, approaching the largest one. As s -> 0 the
     condition becomes s sum w_e |lambda'_e| <= lambda_1 - lambda_0: Theorem 1 (eq. 9) and
     Theorem 2 (eq. 14) for simultaneous errors.
 
@@ -190,7 +190,7 @@ def bound_dprime(delta: float, L: float, a: float, b0: float, b1: float, bk: np.
 @jit
 def bound_dprime_bisect(delta: float, L: float, a: float, b0: float, b1: float, bk: np.ndarray,
                         lam: np.ndarray, lam0: float, steps: int) -> float:
-    """Bound D' by bisection on :func:`dprime_holds` (CERTIFIED.md §2: left side falls, right
+    """Bound D' by bisection on :func:`dprime_holds` (docs/derivation.md §2: left side falls, right
     side grows with s). Returns the largest scale found to pass. A reference for the tests
     (test_certified checks bound_dprime against it); neither the radii nor the box use it
     (they use :func:`bound_dprime` and :func:`element_radii`)."""

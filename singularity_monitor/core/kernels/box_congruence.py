@@ -1,6 +1,6 @@
 """The box certificate by congruence (issue 17 §2, docs/certified.md "The box by congruence").
 
-Bounds C and D' (CERTIFIED.md §2) certify the box through Weyl's inequality on the norm of the
+Bounds C and D' (docs/derivation.md §2) certify the box through Weyl's inequality on the norm of the
 whole perturbation M = J(theta + delta) - J(theta): every element's ||D_e|| counts in full,
 also the (many) elements that mostly rotate parts of the chain. This certificate works with
 the matrix itself and keeps each element's direction.
@@ -8,7 +8,7 @@ the matrix itself and keeps each element's direction.
 Derivation. J0 = J(theta) (selected rows, reference coordinates), G0 = J0 J0^T = X Lam X^T,
 A0 = G0 - lambda_0 I (positive definite when lambda_1 > lambda_0). For delta in the box
 |delta_e| <= s w_e, J(delta) = J0 + M, M = sum_e delta_e D_e + R (D_e = dJ/de at theta, eq. 12,
-15 with the sign erratum of NOTES.md; R the Taylor remainder), and
+15 with the sign erratum of docs/derivation.md §5; R the Taylor remainder), and
 
     G(delta) - lambda_0 I = A0 + J0 M^T + M J0^T + M M^T  >=  A0 + J0 M^T + M J0^T
 
@@ -23,7 +23,7 @@ Linear part: for a non-negative matrix the spectral norm is monotone in its entr
 (entrywise absolute values). Its (1, 1) entry is sum_e w_e |lambda'_e| / (lambda_1 -
 lambda_0) (eq. 11, 14): the first-order term keeps each element's own direction instead of
 ||D_e||. Remainder: ||C J0||_2 = max_k sqrt(lambda_k) d_k, ||C||_2 = d_1 and ||R||_2 <=
-||R||_F <= 1/2 s^2 w^T N(s) w <= 1/2 s^2 (b0 + s b1) (constants.py, CERTIFIED.md §3), so
+||R||_F <= 1/2 s^2 w^T N(s) w <= 1/2 s^2 (b0 + s b1) (constants.py, docs/derivation.md §3), so
 ||C (J0 R^T + R J0^T) C^T||_2 <= s^2 (b0 + s b1) max_k(sqrt(lambda_k) d_k) d_1. The box of scale
 s is certified when
 

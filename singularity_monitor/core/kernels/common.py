@@ -1,7 +1,7 @@
 """What the kernels share: the numba decorators, the rounding allowances and the status codes.
 
 The allowances (SAFETY, ROUND_FRO, SHRINK) are the margins every certificate keeps against the
-last bits of the arithmetic (CERTIFIED.md §2); the codes are what the kernels write into their
+last bits of the arithmetic (docs/derivation.md §2); the codes are what the kernels write into their
 integer status outputs.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ SHRINK = 1.0 - 1e-9
 #: Evaluations of the D' relaxation per single-element radius and per box (bound_dprime).
 SINGLE_EVALS = 5
 BOX_EVALS = 12
-#: Outcome codes of the box (CERTIFIED.md §4).
+#: Outcome codes of the box (docs/derivation.md §4).
 CERTIFIED, NOT_CERTIFIED, UNSAFE = 0, 1, 2
 #: Box status codes: why a box scale is NaN.
 BOX_OK, BOX_NO_CONSTANTS, BOX_OUTSIDE_LIMITS = 0, 1, 2

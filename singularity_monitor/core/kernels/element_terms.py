@@ -1,14 +1,14 @@
 """Per-element terms at one configuration: the state in reference coordinates, the eigen-
 decomposition of the selected rows, the suffix sums, and each element's derivative terms
-(lambda'_e, ||D_e||_F, b_ke) and reference twist (CERTIFIED.md §2).
+(lambda'_e, ||D_e||_F, b_ke) and reference twist (docs/derivation.md §2).
 
-Notation (CERTIFIED.md): G = J J^T on the selected rows, eigenvalues lambda_1 <= ... <= lambda_r,
+Notation (derivation.md): G = J J^T on the selected rows, eigenvalues lambda_1 <= ... <= lambda_r,
 eigenvectors x_k, sigma_k = sqrt(lambda_k), y = J^T x_1. Everything is computed in *reference
 coordinates*: the spatial twists for ``reference`` 0, and the tip-relative twists
 xi^ = A(p) xi (A = [[I, -hat(p)], [0, I]], so J_ee = A(p) J) for ``reference`` 1.
 
 Derivative of J along an element e with reference twist eps^ = (nu^, omega) (eq. 12, 15 with the
-sign erratum of NOTES.md; the end-effector form is the product rule on J_ee = A(p) J):
+sign erratum of docs/derivation.md §5; the end-effector form is the product rule on J_ee = A(p) J):
   spatial:      D_e = ad(eps) J_dn                          (columns after e, bracket [eps, xi])
   end_effector: D_e = U_e J^ + ad(eps^) J^_dn,  U_e = [[0, -hat(nu^)], [0, 0]]
 (the tip velocity nu^ of e adds (omega_c x nu^, 0) to every column; U_e + ad(eps^) =
@@ -198,7 +198,7 @@ def element(tw: np.ndarray, e: int, k: int, reference: int, lin: bool, ang: bool
 
     tw[e]: e's twist in reference coordinates; k: the first chain column e moves. (Rows of 2-D
     arrays are passed as (array, index): a view per element costs more than its arithmetic.)
-    N_ee is the configuration-specific second-derivative bound along e alone (CERTIFIED.md §3
+    N_ee is the configuration-specific second-derivative bound along e alone (docs/derivation.md §3
     bracket bounds
     with the current twist norms): spatial, rotation e through axis distance n_e: the columns
     after e move on circles about e's axis, ||nu_d|| grows by at most 2 n_e, so per column

@@ -1,4 +1,4 @@
-"""The per-configuration kernel of the exact margins (CERTIFIED.md §1, EXACT_MARGINS.md §2).
+"""The per-configuration kernel of the exact margins (docs/derivation.md §1, docs/certified.md §2).
 
 One forward kinematics, then every requested element: the degree-4 search of
 :mod:`.exact_trig` with its certified enclosure, the stepping search of :mod:`.exact_stepping`
@@ -87,7 +87,7 @@ def _same_path(tw: np.ndarray, kk: np.ndarray, tr: np.ndarray, a: int, b: int) -
 def _fallback(jac: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation: bool,
               reference: int, rows: np.ndarray, lam0: float, rng: float, tol: float,
               maxit: int, res: np.ndarray, visits: np.ndarray) -> None:
-    """The stepping search (CERTIFIED.md §1); lo = value - tol (its final bracket), hi unknown
+    """The stepping search (docs/derivation.md §1); lo = value - tol (its final bracket), hi unknown
     (inf): the stepping certifies only the no-crossing side. A translation steps by the
     certified radius from 0 (exact_element's whole-range interpolant is issue 16's defect)."""
     out = np.empty(2)

@@ -1,4 +1,4 @@
-"""Exact single-error margins by certified stepping (CERTIFIED.md §1): Taylor steps with a
+"""Exact single-error margins by certified stepping (docs/derivation.md §1): Taylor steps with a
 rigorous remainder on det(J J^T - lambda_0 I) along one element, polished on the real kinematics,
 with the certified radius of §2 as the step of last resort. :func:`exact_kernel` runs every
 element of a configuration, :func:`exact_columns_kernel` given columns of a chain."""
@@ -28,7 +28,7 @@ from singularity_monitor.core.kernels.element_terms import (
 from singularity_monitor.core.kernels.radii import single_radius, spectrum
 
 # ----------------------------------------------------------------------------------------------
-# Exact single-error margins (CERTIFIED.md §1)
+# Exact single-error margins (docs/derivation.md §1)
 
 
 @jit
@@ -37,7 +37,7 @@ def _path_point(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translati
     """J and e's twist in reference coordinates after moving element e alone by d.
 
     Columns before e are unchanged, the columns from k on become Ad(exp(eps d)) xi' and the tip
-    p -> exp(eps d) p (CERTIFIED.md §1: J(d) = [J_before, Ad J_after]); e's own spatial twist is
+    p -> exp(eps d) p (derivation.md §1: J(d) = [J_before, Ad J_after]); e's own spatial twist is
     unchanged (exp(eps d) fixes it)."""
     n = J0.shape[1]
     e = np.empty((4, 4))
@@ -246,7 +246,7 @@ def exact_direction_certified(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: 
                                translation: bool, sign: float, reference: int,
                                rows: np.ndarray, lam0: float, rng: float, tol: float,
                                maxit: int, start: float) -> tuple:
-    """Fallback: step by the certified radius of e alone (max(C, D'), CERTIFIED.md §2) at the
+    """Fallback: step by the certified radius of e alone (max(C, D'), docs/derivation.md §2) at the
     current point, from ``start`` on; it rules out a crossing within it and is >= g / K_e (§1)
     since ||D_e|| <= K_e. Returns (margin, status, steps)."""
     n = J0.shape[1]
@@ -300,7 +300,7 @@ TAYLOR_ORDER = 4
 def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation: bool,
                   reference: int, rows: np.ndarray, lam0: float, rng: float, tol: float,
                   maxit: int, out: np.ndarray, status: np.ndarray, steps: np.ndarray) -> None:
-    """Exact margin of one element in both directions (CERTIFIED.md §1).
+    """Exact margin of one element in both directions (docs/derivation.md §1).
 
     J0 (6, n): spatial Jacobian of the real columns; p0: tip position; g: e's spatial twist
     (unit omega, or omega = 0 for a translation); k: first column e moves; lambda_min(J0) must

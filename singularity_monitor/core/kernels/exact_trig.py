@@ -1,11 +1,11 @@
 """Exact single-element margins from the degree-4 structure of det(J J^T - lambda_0 I)
-(EXACT_MARGINS.md §1-2), with a certified enclosure [lo, hi] of each first crossing.
+(docs/certified.md §1-2), with a certified enclosure [lo, hi] of each first crossing.
 
 Moving element e alone by d, J(d) = J0 + sin d B + (1 - cos d) C (rotation) or J0 + d B
-(translation) column by column (EXACT_MARGINS.md §1, the table in :func:`element_matrices`),
+(translation) column by column (docs/certified.md §1, the table in :func:`element_matrices`),
 and p(d) = det(G(d) - lambda_0 I) is a trigonometric polynomial / polynomial of degree <= 4.
 Outside the region p > 0 up to the first crossing, where it vanishes: the exact margin each way
-is p's first root (CERTIFIED.md §1).
+is p's first root (docs/derivation.md §1).
 
 * Rotation: nine equispaced samples give p's nine trigonometric coefficients exactly; with
   t = tan(d/2), P(t) = (1 + t^2)^4 p(d) is a degree-8 polynomial, searched on t in [0, 1]
@@ -72,7 +72,7 @@ def element_matrices(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, tran
                      reference: int, Jr: np.ndarray, B: np.ndarray, C: np.ndarray) -> None:
     """J0 in the reference (Jr) and the columns B, C of J(d) = Jr + sin d B + (1 - cos d) C
     (translation: Jr + d B, C = 0), all (6, n), from the spatial J0, tip p0 and e's spatial
-    twist g = (v, w) moving the columns c >= k (EXACT_MARGINS.md §1's table)."""
+    twist g = (v, w) moving the columns c >= k (docs/certified.md §1's table)."""
     n = J0.shape[1]
     v0, v1, v2, w0, w1, w2 = g[0], g[1], g[2], g[3], g[4], g[5]
     # the tip's path: p(d) = p0 + sin d a1 + (1 - cos d) a2 (rotation), p0 + d v (translation)
@@ -128,7 +128,7 @@ def sample_det(Jr: np.ndarray, B: np.ndarray, C: np.ndarray, rows: np.ndarray, s
                cc: float, lam0: float, sv: np.ndarray, norms: np.ndarray, rank: int,
                a: np.ndarray) -> tuple:
     """(p~, E): det(A(d)) of A(d) = J(d) J(d)^T - lambda_0 I on the rows, J(d) = Jr + s B + cc C,
-    and a bound E >= |p~ - p| (EXACT_MARGINS.md §2 item 9).
+    and a bound E >= |p~ - p| (docs/certified.md §2 item 9).
 
     ||A~ - A||_F <= eta = (4 S + n + 10) u N^2 + 192 u ||A||_F (S = n + 2 products in the
     kinematics, N = ||Jr|| + |s| ||B|| + |cc| ||C|| >= ||J(d)||_F; the second term the pivoted
@@ -205,7 +205,7 @@ def _direction(bern: np.ndarray, D: int, e: float, piece: int, out: np.ndarray,
     Where the certified pass ends on an ambiguous interval (the polynomial within its error
     allowance, e.g. at the bottom of a narrow dip), lo is that interval's left end (certified)
     and the published value comes from a second pass with the rounding-level allowance
-    (EXACT_MARGINS.md item 9's fast mode): the interpolant's own first root, never before lo."""
+    (docs/certified.md item 9's fast mode): the interpolant's own first root, never before lo."""
     kind, xl, xr, visited = first_root(bern, D, e, XTOL, leaf)
     if kind == ISOLATED:
         u, ulo, uhi, _, _ = polish(leaf, D, e)

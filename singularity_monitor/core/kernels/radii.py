@@ -1,4 +1,4 @@
-"""The certified single-element radii and the spectrum terms they use (CERTIFIED.md §2): per
+"""The certified single-element radii and the spectrum terms they use (docs/derivation.md §2): per
 element max(bound C, bound D') from the element terms of :mod:`.element_terms`."""
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ def _single_relaxed(h: float, delta: float, L: float, a: float, b: float, b2: fl
 @inline
 def single_radius(delta: float, rho: float, spec: np.ndarray, inv: np.ndarray, dl: float,
                    fro: float, nn: float, bk: np.ndarray) -> float:
-    """max(bound C, bound D') for one element alone (w = its unit vector), CERTIFIED.md §2.
+    """max(bound C, bound D') for one element alone (w = its unit vector), docs/derivation.md §2.
 
     D' by :func:`_single_relaxed` and regula falsi as in :func:`bound_dprime` (5 evaluations);
     skipped when C already reaches D''s upper bound. inv[k] = 1 / lambda_k (k >= 3)."""
@@ -124,7 +124,7 @@ def _relaxed_lane(h: float, delta: float, L: float, a: float, nn: float, b2: flo
 def element_radii(delta: float, rho: float, spec: np.ndarray, inv: np.ndarray, skip: np.ndarray,
            dl: np.ndarray, fro: np.ndarray, nn: np.ndarray, bk: np.ndarray,
            radius: np.ndarray, work: np.ndarray) -> None:
-    """max(bound C, bound D') of every element alone (CERTIFIED.md §2), as
+    """max(bound C, bound D') of every element alone (docs/derivation.md §2), as
     :func:`single_radius` computes it for one, in loops over the elements whose bodies have
     no data-dependent branches (so they vectorise): C; D''s upper bound hi; h0 = min(s*(0),
     hi) (above the D' fixed point), t = s*(h0) (certified), then SINGLE_EVALS - 3 regula falsi

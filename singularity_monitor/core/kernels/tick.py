@@ -1,4 +1,4 @@
-"""The per-tick kernel (CERTIFIED.md §2, §4): lambda_min and the first-order margins exactly as
+"""The per-tick kernel (derivation.md §2, §4): lambda_min and the first-order margins exactly as
 :func:`singularity_monitor.core.kinematics.margins_kernel` (eq. 9, 11, 14), plus the certified
 radius of every element and the certified scale of the uncertainty box, from one forward
 kinematics and one eigen-decomposition; :func:`tick_batch_kernel` runs it over rows and
@@ -118,7 +118,7 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
             dloc[li, k] = right
             mloc[li, k] = K._margin(lam_min, lam0, right, left, zero_tol)
 
-    # --- certified radii (CERTIFIED.md §2) ---
+    # --- certified radii (docs/derivation.md §2) ---
     delta = lam_min - lam0 - SAFETY * scale
     lin = False
     ang = False
@@ -195,7 +195,7 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
             for j in range(1, nr):
                 box_bk[j] += we * bk[e, j]
 
-    # --- the uncertainty box (CERTIFIED.md §2, §4) ---
+    # --- the uncertainty box (docs/derivation.md §2, §4) ---
     status = box_static
     if status == BOX_OK:
         for c in range(m):

@@ -1,4 +1,4 @@
-"""Constant tables of the degree-4 exact margins (EXACT_MARGINS.md §2, items 4, 7, 9).
+"""Constant tables of the degree-4 exact margins (docs/certified.md §2, items 4, 7, 9).
 
 Built once with numpy at import, read by the numba kernels as compile-time constants:
 

@@ -1,5 +1,6 @@
-"""The witness search of CERTIFIED.md §4: a point of the uncertainty box with lambda_min < lambda_0,
-on the chain with every uncertainty chain written in (eq. 6-8, Remark 5.1)."""
+"""The witness search of docs/derivation.md §4: a point of the uncertainty box with
+lambda_min < lambda_0, on the chain with every uncertainty chain written in (eq. 6-8,
+Remark 5.1)."""
 from __future__ import annotations
 
 import numba as nb
@@ -9,7 +10,7 @@ from singularity_monitor.core import kinematics as K
 from singularity_monitor.core.kernels.common import jit
 
 # ----------------------------------------------------------------------------------------------
-# Witness search (CERTIFIED.md §4)
+# Witness search (docs/derivation.md §4)
 
 
 @jit
@@ -30,7 +31,7 @@ def witness_kernel(q: np.ndarray, col_of: np.ndarray, joint_col: np.ndarray,
                    prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
                    lam0: float, weights: np.ndarray, lamprime: np.ndarray, steps: int,
                    delta: np.ndarray) -> float:
-    """Witness search in the box |delta_e| <= w_e (CERTIFIED.md §4); returns lambda_min there.
+    """Witness search in the box |delta_e| <= w_e (docs/derivation.md §4); returns lambda_min there.
 
     The augmented chain holds every real joint and every uncertainty chain (eq. 6-8, Remark
     5.1); col_of (E,): its column of each element (MarginModel order); joint_col (n,): the
