@@ -12,9 +12,10 @@ and may not import each other. No module outside `ros` and `commands` may import
 ROS message package, and a fresh interpreter that imports every one of them has no rclpy.
 
 No two modules import each other, directly or through others (issue 21): the graph of every
-import (module level and inside functions, `from pkg import submodule` as an edge to the
-submodule) has no cycle. A package's ``__init__`` re-exporting its submodules is an edge like
-any other, so a submodule importing from its own package's ``__init__`` is a cycle too.
+import that runs (module level and inside functions, `from pkg import submodule` as an edge to
+the submodule; not those under `if TYPE_CHECKING:`, which never run) has no cycle. A package's
+``__init__`` re-exporting its submodules is an edge like any other, so a submodule importing
+from its own package's ``__init__`` is a cycle too.
 """
 from __future__ import annotations
 
@@ -82,16 +83,31 @@ def _imports(module: str) -> list[tuple[str, int]]:
 MODULES = _modules()
 
 
-def _module_edges(module: str, modules: set[str]) -> set[str]:
-    """The package modules ``module`` imports: ``from a.b import c`` is a.b.c when that is a
-    module, else a.b; an import of something that is not a module of the walk is dropped."""
-    out = set()
-    for target, _line in _imports(module):
-        if not target.startswith(PACKAGE):
-            continue
-        out.add(target)
-    tree = ast.parse(_source(module).read_text(encoding="utf-8"))
+def _type_checking_lines(tree: ast.AST) -> set[int]:
+    """Lines of imports under ``if TYPE_CHECKING:`` (never executed: not an edge of a cycle)."""
+    lines: set[int] = set()
     for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            for sub in node.body:
+                for inner in ast.walk(sub):
+                    if isinstance(inner, (ast.Import, ast.ImportFrom)):
+                        lines.add(inner.lineno)
+    return lines
+
+
+def _module_edges(module: str, modules: set[str]) -> set[str]:
+    """The package modules ``module`` imports at run time: ``from a.b import c`` is a.b.c when
+    that is a module, else a.b; an import of something that is not a module of the walk, and
+    one under ``if TYPE_CHECKING:``, is dropped."""
+    tree = ast.parse(_source(module).read_text(encoding="utf-8"))
+    typing_only = _type_checking_lines(tree)
+    out = set()
+    for target, line in _imports(module):
+        if target.startswith(PACKAGE) and line not in typing_only:
+            out.add(target)
+    for node in ast.walk(tree):
+        if getattr(node, "lineno", None) in typing_only:
+            continue
         if isinstance(node, ast.ImportFrom) and node.module and not node.level:
             for a in node.names:
                 if f"{node.module}.{a.name}" in modules:

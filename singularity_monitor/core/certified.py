@@ -72,13 +72,14 @@ import numpy as np
 
 from singularity_monitor.core import kinematics as K
 from singularity_monitor.core.constants import ChainConstants, chain_constants
+from singularity_monitor.core.exact import MAXIT as EXACT_MAXIT
+from singularity_monitor.core.exact import TOL as EXACT_TOL
+from singularity_monitor.core.exact import ExactResult, ExactSolver
 from singularity_monitor.core.kernels import box_congruence
 from singularity_monitor.core.kernels.common import (
     BOX_NO_CONSTANTS,
     BOX_OK,
     BOX_OUTSIDE_LIMITS,
-    CERTIFIED,
-    EXACT_NOT_REACHED,
     NOT_CERTIFIED,
     UNSAFE,
 )
@@ -89,23 +90,16 @@ from singularity_monitor.core.kernels.witness import (
     witness_batch_kernel,
     witness_kernel,
 )
+from singularity_monitor.core.outcomes import OUTCOMES, box_outcome
 from singularity_monitor.errors import KinematicsError, ModelError
 
-if TYPE_CHECKING:  # margins and exact import this module at run time
-    from singularity_monitor.core.exact import ExactSolver
+if TYPE_CHECKING:  # margins imports this module at run time
     from singularity_monitor.core.margins import MarginModel
 
 __all__ = ["BatchCertified", "Certified", "CertifiedModel", "ExactResult", "OUTCOMES",
            "Uncertainty", "Witness", "EXACT_MAXIT", "EXACT_TOL", "WITNESS_STEPS", "box_outcome",
            "certified_radius"]
 
-#: Outcome names by code (docs/derivation.md §4): OUTCOMES[box_outcome(...)] - the one list every
-#: consumer (analyze, validate, the monitor's diagnostics) names them from.
-OUTCOMES = ("certified", "not_certified", "unsafe")
-#: Exact margins are polished to this width of the bracket around the first crossing (rad or m).
-EXACT_TOL = 1e-10
-#: Iteration cap of the exact stepping per direction (a NaN with status 'unresolved' beyond it).
-EXACT_MAXIT = 20000
 #: Projected-gradient steps of the witness search after the first-order worst corner.
 WITNESS_STEPS = 6
 #: The unsafe-scale search (issue 17 §2) looks for a witness within this many times the stated
@@ -118,7 +112,6 @@ _BOX_REASONS = {
     BOX_OUTSIDE_LIMITS: "a prismatic joint is beyond its position limits, which the box "
                            "constants (docs/derivation.md §3) assume",
 }
-_EXACT_STATUS = ("found", "not_reached", "inside", "unresolved", "touch")
 _EMPTY = np.empty(0)
 
 
@@ -128,20 +121,6 @@ TickArgs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.
                  float, np.ndarray, np.ndarray]
 
 
-def box_outcome(lambda_min, lambda_0: float, scale):
-    """The box's outcome code (docs/derivation.md §4) from lambda_min and the certified scale, for
-    one configuration (0-d result) or many (arrays): UNSAFE where the nominal configuration
-    is inside the region (a point of every box), else CERTIFIED where scale >= 1, else
-    NOT_CERTIFIED (a NaN scale too). The one rule: a witness search (CertifiedModel) can
-    only turn NOT_CERTIFIED into UNSAFE afterwards.
-
-    With lambda_0 <= 0 the region {lambda_min < lambda_0} of a positive semi-definite J J^T is
-    empty, so nothing is inside it: a lambda_min that rounds slightly below 0 (a rank-deficient
-    chain) is not "unsafe", and the kernel's certificate there (scale inf) decides."""
-    if lambda_0 > 0.0:
-        return np.where(lambda_min < lambda_0, UNSAFE,
-                        np.where(scale >= 1.0, CERTIFIED, NOT_CERTIFIED))
-    return np.where(scale >= 1.0, CERTIFIED, NOT_CERTIFIED)
 
 
 def _nonneg(value: float, what: str) -> float:
@@ -226,39 +205,6 @@ class Witness:
                 "lambda_min": float(self.lambda_min), "scale": float(self.scale)}
 
 
-@dataclass(frozen=True)
-class ExactResult:
-    """Exact single-error margins (docs/derivation.md §1) of every element."""
-
-    plus: np.ndarray          # (E,) smallest delta > 0 reaching lambda_0 along +e
-    minus: np.ndarray         # (E,) smallest |delta| along -e
-    status: np.ndarray        # (E, 2) codes, see status_names
-    steps: np.ndarray         # (E, 2) subdivision intervals / certified steps used
-    #: (E, 2) the certified enclosure of each direction's crossing: no crossing on [0, lower),
-    #: lambda_min < lambda_0 at upper (inf: no inside point certified); NaN = unresolved
-    lower: np.ndarray | None = None
-    upper: np.ndarray | None = None
-    method: np.ndarray | None = None  # (E,) 0 degree-4 search, 1 stepping, 2 shortcut
-
-    @property
-    def radius(self) -> np.ndarray:
-        """min(lower+, lower-): a certified radius of each element alone (NaN if unresolved)."""
-        if self.lower is None:
-            return np.full(len(self.plus), np.nan)
-        return np.minimum(self.lower[:, 0], self.lower[:, 1])
-
-    @property
-    def value(self) -> np.ndarray:
-        """min(plus, minus); NaN if either direction is unresolved."""
-        return np.minimum(self.plus, self.minus)  # np.minimum propagates NaN
-
-    @property
-    def not_reached(self) -> np.ndarray:
-        """No crossing within the range in either direction (value inf)."""
-        return (self.status == EXACT_NOT_REACHED).all(axis=1)
-
-    def status_names(self) -> list[tuple[str, str]]:
-        return [(_EXACT_STATUS[a], _EXACT_STATUS[b]) for a, b in self.status]
 
 
 def certified_radius(taylor: np.ndarray, lower: np.ndarray | None
@@ -572,8 +518,6 @@ class CertifiedModel:
     def exact(self, q: Iterable[float], which: Sequence[int] | None = None) -> ExactResult:
         """Exact margins (docs/derivation.md §1) of every element, or of the indices in ``which``
         (:class:`~singularity_monitor.core.exact.ExactSolver`, the one implementation)."""
-        from singularity_monitor.core.exact import ExactSolver
-
         if self._exact is None:
             self._exact = ExactSolver(self.model, range_trans=self._range_trans,
                                       tol=self.exact_tol, maxit=self.exact_maxit)

@@ -20,30 +20,68 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from singularity_monitor.core import kinematics as K
-from singularity_monitor.core.certified import EXACT_MAXIT as MAXIT
-from singularity_monitor.core.certified import EXACT_TOL as TOL
 from singularity_monitor.core.elements import VIRTUAL_AXES
-from singularity_monitor.core.kernels.common import EXACT_UNRESOLVED
+from singularity_monitor.core.kernels.common import EXACT_NOT_REACHED, EXACT_UNRESOLVED
 from singularity_monitor.core.kernels.exact_margins import exact_kernel
 from singularity_monitor.core.kernels.exact_stepping import exact_columns_kernel
-from singularity_monitor.core.margins import MarginModel
 from singularity_monitor.errors import ModelError
 
-__all__ = ["ExactMargins", "ExactSearch", "ExactSolver", "MAXIT", "RANGE_ROT", "RANGE_TRANS",
-           "RANGE_TRANS_MAX", "TOL"]
+if TYPE_CHECKING:  # margins -> certified -> this module at run time: the type only here
+    from singularity_monitor.core.margins import MarginModel
+
+__all__ = ["ExactMargins", "ExactResult", "ExactSearch", "ExactSolver", "MAXIT", "RANGE_ROT",
+           "RANGE_TRANS", "RANGE_TRANS_MAX", "TOL"]
 
 RANGE_ROT = math.pi   # rad
 RANGE_TRANS = 1.0     # m
 #: The largest translation range accepted (m; the monitor's translation_range maximum): the one
 #: test_exact_trig.py checks against a dense independent scan.
 RANGE_TRANS_MAX = 1e3
-# TOL (1e-10, the width of the final bracket around the first crossing, rad or m) and MAXIT
-# (certified steps per direction before a NaN, never reached in tests) are certified.EXACT_TOL
-# and certified.EXACT_MAXIT: one definition, which CertifiedModel's defaults use too
+#: Exact margins are polished to this width of the bracket around the first crossing (rad or m);
+#: CertifiedModel's defaults are these (certified.EXACT_TOL / EXACT_MAXIT), one definition.
+TOL = 1e-10
+#: Iteration cap of the exact stepping per direction (a NaN with status 'unresolved' beyond it).
+MAXIT = 20000
+_EXACT_STATUS = ("found", "not_reached", "inside", "unresolved", "touch")
+
+@dataclass(frozen=True)
+class ExactResult:
+    """Exact single-error margins (docs/derivation.md §1) of every element."""
+
+    plus: np.ndarray          # (E,) smallest delta > 0 reaching lambda_0 along +e
+    minus: np.ndarray         # (E,) smallest |delta| along -e
+    status: np.ndarray        # (E, 2) codes, see status_names
+    steps: np.ndarray         # (E, 2) subdivision intervals / certified steps used
+    #: (E, 2) the certified enclosure of each direction's crossing: no crossing on [0, lower),
+    #: lambda_min < lambda_0 at upper (inf: no inside point certified); NaN = unresolved
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    method: np.ndarray | None = None  # (E,) 0 degree-4 search, 1 stepping, 2 shortcut
+
+    @property
+    def radius(self) -> np.ndarray:
+        """min(lower+, lower-): a certified radius of each element alone (NaN if unresolved)."""
+        if self.lower is None:
+            return np.full(len(self.plus), np.nan)
+        return np.minimum(self.lower[:, 0], self.lower[:, 1])
+
+    @property
+    def value(self) -> np.ndarray:
+        """min(plus, minus); NaN if either direction is unresolved."""
+        return np.minimum(self.plus, self.minus)  # np.minimum propagates NaN
+
+    @property
+    def not_reached(self) -> np.ndarray:
+        """No crossing within the range in either direction (value inf)."""
+        return (self.status == EXACT_NOT_REACHED).all(axis=1)
+
+    def status_names(self) -> list[tuple[str, str]]:
+        return [(_EXACT_STATUS[a], _EXACT_STATUS[b]) for a, b in self.status]
 
 
 @dataclass(frozen=True)
@@ -112,7 +150,7 @@ class ExactSolver:
         self._locs = np.array([chain.location_index(loc) for loc in model.locations],
                               dtype=np.int64)
         plain = replace(model.settings, locations=())
-        self._plain = MarginModel(model.chain, plain)
+        self._plain = type(model)(model.chain, plain)  # a MarginModel, with no import cycle
         self._aug: dict[str, tuple] = {}  # kernel arrays of the chain augmented at a location
         self._aug_models: dict[str, MarginModel] = {}
         self._idx = {loc: chain.location_index(loc) for loc in chain.locations}
@@ -175,9 +213,7 @@ class ExactSolver:
 
     def elements(self, q: np.ndarray, which: Sequence[int] | None = None):
         """Exact margins of every element of the model (or the indices in ``which``) as a
-        :class:`~singularity_monitor.core.certified.ExactResult`."""
-        from singularity_monitor.core.certified import ExactResult
-
+        :class:`ExactResult`."""
         E = self.model.n_joints + 6 * len(self._locs)
         mask = np.zeros(E, dtype=np.bool_)
         mask[list(range(E)) if which is None else [int(i) for i in which]] = True
@@ -254,7 +290,7 @@ class ExactSolver:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         i = self._idx[location]
         if location not in self._aug_models:
-            self._aug_models[location] = MarginModel(
+            self._aug_models[location] = type(self.model)(
                 self.model.chain.with_uncertainty_chain(location),
                 replace(self.model.settings, locations=()))
         aug = self._aug_models[location]

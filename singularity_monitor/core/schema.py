@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from singularity_monitor.core.elements import Element, check_unique_keys
+from singularity_monitor.core.outcomes import box_outcome
 from singularity_monitor.errors import ModelError
 
 __all__ = ["FIELDS", "Column", "OutputField", "Raw", "Scope", "columns", "element_fields",
@@ -128,21 +129,12 @@ def _repeated(raw: Raw) -> np.ndarray:
     return raw.multiplicity > 1
 
 
-_OUTCOME_RULE: list[Callable[..., np.ndarray]] = []
-
-
 def _box_outcome(raw: Raw) -> np.ndarray:
     """docs/derivation.md §4 per tick by the one rule, certified.box_outcome: 2 unsafe (inside the
     region: the nominal configuration is a point of every box; never with lambda_0 <= 0),
     0 certified (scale >= 1), 1 not certified (also NaN). A witness search, which can turn 1
-    into 2, is not run per tick (MarginModel.witness, the monitor's slow thread). The rule is
-    imported on first use: this module stays free of the compiled kernels."""
-    if not _OUTCOME_RULE:
-        from singularity_monitor.core.certified import box_outcome
-
-        _OUTCOME_RULE.append(box_outcome)
-    return _OUTCOME_RULE[0](raw.eigenvalues[:, 0], raw.lambda_0,
-                            _present(raw.box, "box")[:, 0])
+    into 2, is not run per tick (MarginModel.witness, the monitor's slow thread)."""
+    return box_outcome(raw.eigenvalues[:, 0], raw.lambda_0, _present(raw.box, "box")[:, 0])
 
 
 #: Every per-tick output, in column order (tick fields first, then element fields).

@@ -20,7 +20,17 @@ import numpy as np
 from singularity_monitor.data.bag import ReadReport
 from singularity_monitor.offline.replay import Pass
 
-__all__ = ["merge_histograms", "merge_passes"]
+__all__ = ["LAMBDA_BINS", "lambda_histogram", "merge_histograms", "merge_passes"]
+
+
+#: log-spaced lambda_min bins of the per-bag histograms (fleet_summary, the report)
+LAMBDA_BINS = np.logspace(-8, 1, 91)
+
+
+def lambda_histogram(lam: np.ndarray) -> np.ndarray:
+    """Counts of ``lam`` in [-inf, 1e-8), the LAMBDA_BINS, [10, inf]."""
+    idx = np.searchsorted(LAMBDA_BINS, lam, side="right")
+    return np.bincount(idx, minlength=len(LAMBDA_BINS) + 1).astype(np.int64)
 
 
 def merge_passes(plan, passes: Sequence[Pass]) -> Pass:

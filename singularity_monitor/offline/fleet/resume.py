@@ -38,6 +38,7 @@ import numpy as np
 
 from singularity_monitor.core.files import FileRefused, read_regular_file
 from singularity_monitor.data.outdir import inside
+from singularity_monitor.offline.fleet.merge import lambda_histogram
 from singularity_monitor.offline.outputs import write_json
 
 __all__ = ["MANIFEST", "Layout", "config_hash", "file_entry", "read_current"]
@@ -144,7 +145,6 @@ def read_current(layout: Layout, bag_id: str, fingerprint: str, config: str
     with its row and histogram recomputed from the files; else None. A link planted at one of
     the bag's output paths raises OutputRefused (the bag becomes an error row)."""
     from singularity_monitor.offline.fleet.summary import summary_row
-    from singularity_monitor.offline.fleet.tasks import lambda_histogram
 
     path = layout.manifest(bag_id)
     try:

@@ -29,12 +29,11 @@ import numpy as np
 from singularity_monitor.data.outdir import OutputLock, open_new
 from singularity_monitor.errors import one_line
 from singularity_monitor.offline.fleet.bags import bag_id, find_bags
-from singularity_monitor.offline.fleet.merge import merge_histograms
+from singularity_monitor.offline.fleet.merge import LAMBDA_BINS, merge_histograms
 from singularity_monitor.offline.fleet.report import write_report
 from singularity_monitor.offline.fleet.resume import Layout
 from singularity_monitor.offline.fleet.summary import error_row, write_summary
 from singularity_monitor.offline.fleet.tasks import (
-    LAMBDA_BINS,
     FleetOptions,
     finish_bag,
     plan_bag,

@@ -28,7 +28,11 @@ from singularity_monitor.data.bag import clean_boundaries
 from singularity_monitor.data.outdir import make_dir, remove_tree
 from singularity_monitor.errors import ReplayError, SingularityMonitorError, one_line
 from singularity_monitor.offline.fleet.bags import bag_id, fingerprint, local_bag
-from singularity_monitor.offline.fleet.merge import merge_histograms, merge_passes
+from singularity_monitor.offline.fleet.merge import (
+    lambda_histogram,
+    merge_histograms,
+    merge_passes,
+)
 from singularity_monitor.offline.fleet.resume import Layout, config_hash, file_entry, read_current
 from singularity_monitor.offline.fleet.summary import error_row, summary_row
 from singularity_monitor.offline.outputs import write_json
@@ -42,18 +46,10 @@ from singularity_monitor.offline.source import (
     time_base,
 )
 
-__all__ = ["FleetOptions", "Plan", "RangeResult", "finish_bag", "lambda_histogram", "plan_bag",
-           "run_range", "LAMBDA_BINS"]
+__all__ = ["FleetOptions", "Plan", "RangeResult", "finish_bag", "plan_bag", "run_range"]
 
 #: bins of the fleet's per-tick lambda_min histogram: log10 from -8 to 1, plus an underflow
 #: (lambda_min below 1e-8, zero included) and an overflow bin
-LAMBDA_BINS = np.logspace(-8, 1, 91)
-
-
-def lambda_histogram(lam: np.ndarray) -> np.ndarray:
-    """Counts of ``lam`` in [-inf, 1e-8), the LAMBDA_BINS, [10, inf]."""
-    idx = np.searchsorted(LAMBDA_BINS, lam, side="right")
-    return np.bincount(idx, minlength=len(LAMBDA_BINS) + 1).astype(np.int64)
 
 
 @dataclass
