@@ -41,10 +41,11 @@
   <exec_depend>python3-jinja2</exec_depend>
   <exec_depend>python3-joblib</exec_depend>
 
-  <!-- No rosdep key on noble, so not listed here: osqp, mcap, zstandard, lz4 (rosdistro has
-       no key for them) and mcap-ros2-support (its key is pip-only, and rosdep's pip install
-       into Ubuntu 24.04's system Python is refused by PEP 668). They are installed with pip
-       into a venv: requirements-jazzy.txt, see docs/install.md. -->
+  <!-- No rosdep key on noble, so not listed here: osqp, mcap, zstandard, lz4, pyarrow
+       (replay's Parquet output), dask, distributed and fsspec (fleet): rosdistro has no key
+       for them; mcap-ros2-support and rosbags (SQLite bags): their keys are pip-only, and
+       rosdep's pip install into Ubuntu 24.04's system Python is refused by PEP 668. They are
+       installed with pip into a venv: requirements-jazzy.txt, see docs/install.md. -->
 
   <test_depend>python3-pytest</test_depend>
 
