@@ -24,20 +24,14 @@ SOURCE = Path(__file__).resolve().parent
 # package.xml holds the one version number; setup.py and __version__ read it from there.
 VERSION = re.search(r"<version>([^<]+)</version>", (SOURCE / "package.xml").read_text()).group(1)
 
-# Run in a fresh interpreter with only the installed copy importable: the start-up warm-ups
-# the nodes call, then analyze and replay on the package's reference bag (validate's kernels
-# are the same ones). numba writes each compiled kernel next to the installed source file.
+# Run in a fresh interpreter with only the installed copy importable: the warm-up command
+# (commands/warm_up.py: the kernel groups compiled at once in separate processes, then analyze
+# and replay on the package's reference bag). numba writes each compiled kernel next to the
+# installed source file.
 WARM_UP = """
-import contextlib, io, sys, tempfile
-from singularity_monitor import resources
+import sys
 from singularity_monitor.commands.main import main
-from singularity_monitor.live import monitor_state
-
-monitor_state.warm_up()  # what the monitor node compiles at start-up (kinematics, decode, merge)
-with tempfile.TemporaryDirectory() as out, contextlib.redirect_stdout(io.StringIO()):
-    codes = [main(["analyze", "--positions", "0,0,0,0,0,0,0"]),
-             main(["replay", str(resources.reference_bag()), "--out", out, "--no-plots"])]
-sys.exit(max(codes))
+sys.exit(main(["warm-up"]))
 """
 NUMBA_CACHE = ("*.nbi", "*.nbc")
 
@@ -62,6 +56,7 @@ def warm_numba_cache(import_root: Path, prefix: Path | None = None) -> list[str]
     with tempfile.TemporaryDirectory() as cwd:  # not the source tree: it must not be imported
         proc = subprocess.run([sys.executable, "-c", WARM_UP], cwd=cwd, env=env,
                               capture_output=True, text=True)
+    print(proc.stdout.strip())  # the one progress line (colcon shows it with console_direct+)
     if proc.returncode != 0:
         tail = (proc.stderr.strip().splitlines() or ["(no output)"])[-1]
         print(f"warning: numba cache not filled, the first run will compile ({tail})",
@@ -144,6 +139,7 @@ setup(
             f"demo = {PACKAGE}.commands.main:demo_main",
             f"record = {PACKAGE}.commands.main:record_main",
             f"fleet = {PACKAGE}.commands.main:fleet_main",
+            f"warm-up = {PACKAGE}.commands.main:warm_up_main",
         ],
     },
 )

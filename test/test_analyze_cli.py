@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pace
 import pytest
 from paths import REPO
 from robots import (
@@ -30,7 +31,8 @@ PANDA = next(a for a in ERD_ARMS if a.name == "panda")
 def analyze(*args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-m", "singularity_monitor", "analyze", *args],
-                          capture_output=True, text=True, timeout=120, env=env, cwd=REPO)
+                          capture_output=True, text=True,
+                          timeout=pace.timeout(120), env=env, cwd=REPO)
 
 
 def check_shape(doc: dict, joint_names: list[str], locations: list[str]) -> None:

@@ -22,6 +22,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pace
 import pytest
 import yaml
 from cli_checks import one_line
@@ -228,7 +229,8 @@ def test_metadata_alias_bomb_is_refused_at_once(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run([sys.executable, "-m", "singularity_monitor", "replay", str(bag),
                            "--out", str(tmp_path / "o"), "--no-plots"], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=120)  # the guard, no timing
+                          capture_output=True, text=True,
+                          timeout=pace.timeout(120))  # the guard, no timing
     one_line(proc.returncode, proc.stderr, "anchors are refused")
 
 

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 
+import pace
 import pytest
 from paths import REPO
 
@@ -19,7 +20,7 @@ Q = "0.3,0.2,1.0,-1.2,0.5,-0.8,0.1"
 def _analyze(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "singularity_monitor", "analyze", "--positions",
                            Q, "--json", *args], cwd=REPO, capture_output=True, text=True,
-                          timeout=60)
+                          timeout=pace.timeout(60))
 
 
 def test_lambda0_spellings_mean_the_same():
@@ -44,7 +45,7 @@ def test_console_script_usage_names_how_it_was_run(argv0, prog):
 
 def test_python_m_usage_line():
     proc = subprocess.run([sys.executable, "-m", "singularity_monitor", "replay", "--help"],
-                          cwd=REPO, capture_output=True, text=True, timeout=60)
+                          cwd=REPO, capture_output=True, text=True, timeout=pace.timeout(60))
     assert proc.stdout.startswith("usage: python -m singularity_monitor replay ")
 
 
@@ -56,7 +57,7 @@ def test_suite_ros_domain_id_yields_to_the_user(user_value):
     proc = subprocess.run(
         [sys.executable, "-c", "import os, sys; sys.path.insert(0, 'test'); import conftest; "
          "print(os.environ['ROS_DOMAIN_ID'])"],
-        cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=pace.timeout(60))
     assert proc.returncode == 0, proc.stderr
     value = int(proc.stdout.strip())
     if user_value is None:

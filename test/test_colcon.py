@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pace
 import pytest
 from paths import REPO
 from robots import PinArm, arm_case, our_chain, pin_lambda_min
@@ -45,7 +46,7 @@ def colcon_build(ws: Path, *extra: str) -> Path:
         [colcon, "--log-base", str(ws / "log"), "build", "--base-paths", str(REPO),
          "--build-base", str(ws / "build"), "--install-base", str(ws / "install"),
          "--merge-install", "--event-handlers", "console_direct-", *extra],
-        cwd=ws, env=env, capture_output=True, text=True, timeout=300)
+        cwd=ws, env=env, capture_output=True, text=True, timeout=pace.timeout(300))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "1 package finished" in proc.stdout, proc.stdout
     assert "numba cache not filled" not in proc.stdout + proc.stderr, proc.stderr
@@ -118,7 +119,8 @@ def test_ros2_run_style_analyze(workspace, monkeypatch, tmp_path):
     where = subprocess.run(
         [sys.executable, "-c", "import singularity_monitor.resources as r; "
          "print(r.__file__); print(r.share_dir())"],
-        cwd=tmp_path, env=installed_env(workspace), capture_output=True, text=True, timeout=60)
+        cwd=tmp_path, env=installed_env(workspace), capture_output=True, text=True,
+        timeout=pace.timeout(60))
     module_file, share = where.stdout.split()
     assert Path(module_file).is_relative_to(workspace), module_file
     assert Path(share) == workspace / "share" / PACKAGE
@@ -190,7 +192,7 @@ def test_monitor_runs_and_stops_on_sigint(workspace, tmp_path, ros_context):
             assert time.monotonic() < end, "the installed monitor was not discovered"
             time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=pace.timeout(30))
     finally:
         node.destroy_node()
         if proc.poll() is None:
@@ -211,7 +213,7 @@ def test_symlink_install_runs_the_source_and_compiles_nothing(symlink_workspace,
     where = subprocess.run(
         [sys.executable, "-c", "import singularity_monitor as m; print(m.__file__)"],
         cwd=tmp_path, env=installed_env(symlink_workspace), capture_output=True, text=True,
-        timeout=60)
+    timeout=pace.timeout(60))
     assert Path(where.stdout.strip()).resolve() == REPO / PACKAGE / "__init__.py"
     share = symlink_workspace / "share" / PACKAGE
     assert (share / "launch" / "monitor.launch.py").resolve() == \

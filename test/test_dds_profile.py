@@ -10,6 +10,7 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
+import pace
 import pytest
 from paths import REPO
 
@@ -59,7 +60,7 @@ def test_pub_sub_works_under_the_profile():
     env = dict(os.environ, PYTHONPATH=str(REPO), FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE),
                RMW_FASTRTPS_USE_QOS_FROM_XML="1", AMENT_PREFIX_PATH=sys.prefix)
     out = subprocess.run([sys.executable, "-c", EXCHANGE], env=env, capture_output=True,
-                         text=True, timeout=120)
+                         text=True, timeout=pace.timeout(120))
     assert out.returncode == 0, out.stderr[-2000:]
     assert "XMLPARSER" not in out.stderr and "Error" not in out.stderr, out.stderr[-2000:]
     count, largest = map(int, out.stdout.split())

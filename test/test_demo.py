@@ -7,6 +7,7 @@ import re
 import subprocess
 import sys
 
+import pace
 import pytest
 import yaml
 from paths import REPO
@@ -17,7 +18,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 def _run(*args, timeout=120):
     env = dict(os.environ, PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-m", "singularity_monitor", "demo", *args],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+                          cwd=REPO, env=env, capture_output=True, text=True,
+                          timeout=pace.timeout(timeout))
 
 
 def test_demo_short_run(tmp_path):
@@ -118,7 +120,7 @@ def test_demo_urdf_must_be_a_bounded_regular_file(tmp_path, kind):
         with open(path, "wb") as f:
             f.truncate(MAX_URDF_BYTES + 1)  # sparse: no disk used
     proc = _run("--out", str(tmp_path / "x"), "--urdf", str(path), "--base", "a", "--tip", "b",
-                timeout=60)
+                timeout=pace.timeout(60))
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and "--urdf" in proc.stderr, proc.stderr
     assert {"fifo": "FIFO", "device": "character device", "too large": "limit"}[kind] \
@@ -178,7 +180,7 @@ def test_demo_on_another_arm_then_replay_with_no_flags(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(REPO))
     rep = subprocess.run([sys.executable, "-m", "singularity_monitor", "replay", str(out),
                           "--out", str(tmp_path / "r"), "--no-plots"], cwd=REPO, env=env,
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=pace.timeout(120))
     assert rep.returncode == 0, rep.stderr
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert (s["robot"], s["base_link"], s["tip_link"]) == ("ur5", ur5.base, ur5.tip)

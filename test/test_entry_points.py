@@ -7,6 +7,7 @@ import re
 import subprocess
 import sys
 
+import pace
 from paths import REPO
 
 
@@ -26,7 +27,7 @@ def test_every_console_script_resolves():
 def test_every_command_has_help():
     for exe, _, _ in _entry_points():
         proc = subprocess.run([sys.executable, "-m", "singularity_monitor", exe, "--help"],
-                              cwd=REPO, capture_output=True, text=True, timeout=60)
+                              cwd=REPO, capture_output=True, text=True, timeout=pace.timeout(60))
         assert proc.returncode == 0, proc.stderr
         assert "usage:" in proc.stdout and "Traceback" not in proc.stderr
 
@@ -39,7 +40,8 @@ def test_negative_positions_need_no_equals_sign():
     outs = []
     for args in (["--positions", q], [f"--positions={q}"]):
         proc = subprocess.run([sys.executable, "-m", "singularity_monitor", "analyze", *args,
-                               "--json"], cwd=REPO, capture_output=True, text=True, timeout=60)
+                               "--json"], cwd=REPO, capture_output=True, text=True,
+                               timeout=pace.timeout(60))
         assert proc.returncode == 0, proc.stderr
         outs.append(json.loads(proc.stdout))
     assert outs[0] == outs[1]

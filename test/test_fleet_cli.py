@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 
+import pace
 from paths import REPO
 
 
@@ -55,7 +56,7 @@ def test_no_bag_matches_before_any_cluster_is_started(tmp_path):
               "print(code, 'distributed' in sys.modules)\n")
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run([sys.executable, "-c", script], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=pace.timeout(120))
     assert proc.stdout.split() == ["2", "False"], (proc.stdout, proc.stderr)
     err = proc.stderr.strip()
     assert len(err.splitlines()) == 1 and "no bag matches" in err, err

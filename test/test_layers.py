@@ -20,6 +20,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pace
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
@@ -123,7 +124,7 @@ def test_below_ros_nothing_imports_rclpy_at_run_time():
             "print(sorted(k for k in sys.modules if k.split('.')[0] in "
             f"{sorted(ROS_PACKAGES)!r}))")
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True,
-                          text=True, timeout=300)
+                          text=True, timeout=pace.timeout(300))
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
 

@@ -293,7 +293,12 @@ def test_a_kernel_failure_turns_inputs_error(state):
 def test_a_stopped_monitor_reports_loss_and_lag_when_it_resumes(ros_context):
     """SIGSTOP the monitor for 2 s under 1 kHz joint_states (best effort, depth 1000: about
     1,000 messages overflow): after SIGCONT the inputs status reports the lost messages and
-    the lag. Before: 1,489 of 8,000 lost and the first status after SIGCONT said OK."""
+    the lag. Before: 1,489 of 8,000 lost and the first status after SIGCONT said OK.
+
+    On a busy machine the test's own loop is late too: it publishes what is due in bursts
+    (the rate holds on average), counts what it sent during the stop, and waits for the
+    statuses until they account for it (issue 19: under load it sent about 1,000 during the
+    stop, none overflowed, and the fixed 2 s after SIGCONT saw 4 lost)."""
     import os
     import signal
     import subprocess
@@ -327,14 +332,25 @@ def test_a_stopped_monitor_reports_loss_and_lag_when_it_resumes(ros_context):
     msg = JointState()
     msg.name, msg.position = PR2, Q_OK
 
-    def spin_for(seconds, rate=None):
+    def spin_for(seconds, rate=None, until=lambda: False) -> int:
+        """Spin (and publish at rate, catching up on what is due) for seconds or until
+        until() holds; returns the number of messages published."""
         end = time.monotonic() + seconds
         next_pub = time.monotonic()
-        while time.monotonic() < end:
-            if rate and time.monotonic() >= next_pub:
+        sent = 0
+        while time.monotonic() < end and not until():
+            while rate and time.monotonic() >= next_pub:
                 js.publish(msg)
+                sent += 1
                 next_pub += 1.0 / rate
             ex.spin_once(timeout_sec=0.0005 if rate else 0.05)
+        return sent
+
+    def lost_in(statuses) -> int:
+        return sum(int({k.key: k.value for k in s.values}["lost"]) for s in statuses)
+
+    def lagging(statuses) -> bool:
+        return any("input lagging" in s.message for s in statuses)
 
     try:
         deadline = time.monotonic() + 60
@@ -345,19 +361,23 @@ def test_a_stopped_monitor_reports_loss_and_lag_when_it_resumes(ros_context):
             spin_for(0.05)
         spin_for(1.0, rate=1000)
         proc.send_signal(signal.SIGSTOP)
-        spin_for(2.0, rate=1000)
+        stopped = spin_for(2.0, rate=1000)
         seen = len(inputs)
         proc.send_signal(signal.SIGCONT)
+        # what was queued during the stop (when not all of it overflowed) is processed late
+        accounted = lambda: (lost_in(inputs[seen:]) > 0
+                             and (lost_in(inputs[seen:]) >= 0.95 * stopped
+                                  or lagging(inputs[seen:])))
+        # 2 s when quiet, as before; a loaded machine gets longer, ended by the statuses
         spin_for(2.0, rate=1000)
+        spin_for(120.0, rate=1000, until=accounted)
         after = inputs[seen:]
         assert after, "no diagnostics after SIGCONT"
-        lost = sum(int({k.key: k.value for k in s.values}["lost"]) for s in after)
+        lost = lost_in(after)
         assert lost > 0
         assert any("lost" in s.message and s.level != b"\x00" for s in after), \
             [s.message for s in after]
-        # what was queued during the stop (when not all of it overflowed) is processed late
-        assert lost >= 1900 or any("input lagging" in s.message for s in after), \
-            [s.message for s in after]
+        assert accounted(), (stopped, lost, [s.message for s in after])
     finally:
         proc.send_signal(signal.SIGCONT)
         proc.send_signal(signal.SIGINT)

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+import pace
 import pytest
 import rclpy
 from builtin_interfaces.msg import Time
@@ -111,7 +112,7 @@ def test_params_file_process_over_dds_and_sigint(ros_context):
     finally:
         proc.send_signal(signal.SIGINT)
         try:
-            out, err = proc.communicate(timeout=20)
+            out, err = proc.communicate(timeout=pace.timeout(20))
         except subprocess.TimeoutExpired:
             proc.kill()
             out, err = proc.communicate()
@@ -127,7 +128,7 @@ def test_params_file_process_over_dds_and_sigint(ros_context):
 ])
 def test_bad_parameter_exits_2_with_one_line(args, why):
     proc = _start(*args)
-    out, err = proc.communicate(timeout=60)
+    out, err = proc.communicate(timeout=pace.timeout(60))
     assert proc.returncode == 2, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and why in lines[0] and "Traceback" not in err, err

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 
+import pace
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -61,7 +62,7 @@ def test_record_until_a_signal_keeps_every_message(ros_context, tmp_path, sig):
         # at once: what is still queued or in flight at the signal must be taken (before,
         # the recorder closed the bag without it and a 1 s sleep here hid that)
         proc.send_signal(sig)
-        stdout, stderr = proc.communicate(timeout=30)
+        stdout, stderr = proc.communicate(timeout=pace.timeout(30))
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -90,5 +91,5 @@ def test_record_until_a_signal_keeps_every_message(ros_context, tmp_path, sig):
 def test_record_refuses_an_existing_bag_in_one_line(tmp_path):
     (tmp_path / "bag").mkdir()
     proc = _start("-o", str(tmp_path / "bag"))
-    _out, err = proc.communicate(timeout=60)
+    _out, err = proc.communicate(timeout=pace.timeout(60))
     assert proc.returncode == 2 and len(err.strip().splitlines()) == 1 and "exists" in err, err

@@ -22,6 +22,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import numpy as np
+import pace
 import pytest
 from robots import PinArm, pin_lambda_min, pr2_arm_text, serial_urdf
 from test_replay import BASE, PR2_JOINTS, REFERENCE, TIP, read_table, rosbags_ticks, write_bag
@@ -82,7 +83,7 @@ def chromium(tmp: Path, url: str, *mode: str) -> subprocess.CompletedProcess:
            "--no-first-run", "--disable-background-networking", "--disable-component-update",
            "--disable-sync", "--host-resolver-rules=MAP * ~NOTFOUND",
            f"--user-data-dir={profile}", "--window-size=1280,4000", *mode, url]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=pace.timeout(300))
     assert proc.returncode == 0, proc.stderr[-2000:]
     return proc
 

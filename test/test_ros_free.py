@@ -5,12 +5,13 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pace
 from paths import REPO
 
 
 def _run(code: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
-                          timeout=120)
+                          timeout=pace.timeout(120))
 
 
 def test_offline_commands_run_without_rclpy(tmp_path):

@@ -14,6 +14,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pace
 import pytest
 from paths import REPO
 
@@ -67,7 +68,7 @@ def test_play_skips_a_30_year_jump_in_log_time(tmp_path):
     # Before: a wait of 30 years / 10; the timeout is the test's guard against that hang.
     proc = subprocess.run([sys.executable, "-m", "singularity_monitor", "play", str(bag),
                            "--rate", "10"], cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=120)
+                          timeout=pace.timeout(120))
     assert proc.returncode == 0, proc.stderr
     assert "published 6 messages on 1 topics" in proc.stdout
     assert "gap skipped" in proc.stderr and "--max-gap 10 s" in proc.stderr

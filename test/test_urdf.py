@@ -8,6 +8,7 @@ import sys
 import textwrap
 
 import numpy as np
+import pace
 import pytest
 from robots import GEN_BASE, GEN_TIP, generated_urdf, random_configurations, serial_urdf
 
@@ -92,7 +93,7 @@ def test_entity_bomb_is_refused_without_expansion_under_a_small_memory_budget():
     env = {"PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1",
            "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=60, env=env)
+                          timeout=pace.timeout(60), env=env)
     assert proc.returncode == 0, proc.stderr
     assert "DOCTYPE" in proc.stdout
 

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pace
 import pytest
 from paths import REPO
 from robots import pr2_arm_text
@@ -163,7 +164,7 @@ def test_urdf_dev_zero_is_refused_under_a_memory_cap():
             "'--positions', '0']))")
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=60)
+                          text=True, timeout=pace.timeout(60))
     one_line_error(proc.returncode, proc.stderr, "/dev/zero", "character device")
 
 

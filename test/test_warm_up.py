@@ -11,6 +11,7 @@ import json
 import subprocess
 import sys
 
+import pace
 from paths import REPO
 
 SCRIPT = r"""
@@ -45,10 +46,43 @@ print(json.dumps({"before": before, "after": signatures()}))
 
 def test_every_kernel_of_a_tick_and_the_slow_thread_is_compiled_at_start_up():
     out = subprocess.run([sys.executable, "-c", SCRIPT], cwd=REPO, capture_output=True,
-                         text=True, timeout=600)
+                         text=True, timeout=pace.timeout(600))
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
     grew = {k: (v, got["after"][k]) for k, v in got["before"].items() if got["after"][k] > v}
     assert not grew, f"compiled on the first message, not at start-up: {grew}"
     for name in ("tick_kernel", "exact_kernel", "witness_kernel"):
         assert got["before"][f"singularity_monitor.core.certified_kernels.{name}"] >= 1
+
+
+FIRST_COMMANDS = r"""
+import contextlib, io, json, sys, tempfile
+from numba.core.dispatcher import Dispatcher
+from singularity_monitor import resources
+from singularity_monitor.commands.main import main
+from singularity_monitor.live.monitor_state import warm_up
+
+warm_up()  # what the monitor node compiles at start-up
+with tempfile.TemporaryDirectory() as out, contextlib.redirect_stdout(io.StringIO()):
+    assert main(["analyze", "--positions", "0.3,0.2,1.0,-1.2,0.5,-0.8,0.1", "--json"]) == 0
+    assert main(["replay", str(resources.reference_bag()), "--out", out, "--no-plots",
+                 "--csv"]) == 0
+missed = {}
+for name, mod in list(sys.modules.items()):
+    if name.startswith("singularity_monitor"):
+        for attr, f in vars(mod).items():
+            if isinstance(f, Dispatcher) and sum(f.stats.cache_misses.values()):
+                missed[f"{name}.{attr}"] = sum(f.stats.cache_misses.values())
+print(json.dumps(missed))
+"""
+
+
+def test_after_the_warm_up_the_first_commands_compile_nothing():
+    """The session's warm-up (conftest.py: `python -m singularity_monitor warm-up`, what make
+    venv and colcon build run) leaves nothing to compile for the monitor's start, analyze and
+    replay in a fresh interpreter: every kernel they call is a hit in numba's cache."""
+    out = subprocess.run([sys.executable, "-c", FIRST_COMMANDS], cwd=REPO, capture_output=True,
+                         text=True, timeout=pace.timeout(600))
+    assert out.returncode == 0, out.stderr
+    missed = json.loads(out.stdout.strip().splitlines()[-1])
+    assert not missed, f"compiled by a first command, not by the warm-up: {missed}"

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from singularity_monitor import interrupt
+from singularity_monitor.commands.dependencies import missing_message
 from singularity_monitor.errors import SingularityMonitorError, one_line
 
 #: command -> one-line help. The module is singularity_monitor.commands.<command>.
@@ -29,6 +30,7 @@ COMMANDS = {
     "demo": "tracer + monitor for one period of the curve, recorded to bags/demo",
     "record": "record topics into a rosbag2 MCAP bag (the monitor's by default)",
     "fleet": "replay many bags on a Dask cluster: Parquet dataset, fleet summary and report",
+    "warm-up": "compile the margin kernels once (numba's cache), as set-up does",
 }
 #: commands that start rclpy and accept ROS arguments after --ros-args.
 ROS_COMMANDS = {"monitor", "tracer", "play", "demo", "record"}
@@ -56,7 +58,7 @@ def build_parser(prog: str = MODULE_PROG, console: str | None = None) -> argpars
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, help_text in COMMANDS.items():
-        module = importlib.import_module(f"singularity_monitor.commands.{name}")
+        module = importlib.import_module(f"singularity_monitor.commands.{name.replace('-', '_')}")
         extra = {"prog": prog} if name == console else {}
         cmd = sub.add_parser(name, help=help_text,
                              description=_doc_pointers((module.__doc__ or help_text).strip()),
@@ -118,6 +120,11 @@ def main(argv: Sequence[str] | None = None, *, prog: str = MODULE_PROG,
     except SingularityMonitorError as exc:  # every deliberate error: one line, exit 2
         print(f"{args._parser.prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
+    except ModuleNotFoundError as exc:  # a dependency not installed: what to install, exit 2
+        if (why := missing_message(exc)) is None:
+            raise
+        print(f"{args._parser.prog}: error: {why}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:  # e.g. `analyze | head`: the reader left; say nothing more
@@ -160,4 +167,4 @@ def _entry(command: str):
 
 # analyze_main, monitor_main, ...: what setup.py's console_scripts name, one per command
 for _command in COMMANDS:
-    globals()[f"{_command}_main"] = _entry(_command)
+    globals()[f"{_command.replace('-', '_')}_main"] = _entry(_command)
