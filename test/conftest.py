@@ -50,9 +50,11 @@ def warm_kernels(request) -> float:
                           env=env, capture_output=True, text=True, timeout=pace.timeout(1800))
     took = time.perf_counter() - start
     report = request.config.pluginmanager.getplugin("terminalreporter")
-    if report is not None:
-        report.write_line(f"\nwarm-up before the tests ({took:.1f} s, CPU share "
-                          f"{pace.cpu_share():.2f}): {proc.stdout.strip()}")
+    capture = request.config.pluginmanager.getplugin("capturemanager")
+    if report is not None and capture is not None:
+        with capture.global_and_fixture_disabled():  # shown, not captured with the first test
+            report.write_line(f"\nwarm-up before the tests ({took:.1f} s, CPU share "
+                              f"{pace.cpu_share():.2f}): {proc.stdout.strip()}")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return took
 
