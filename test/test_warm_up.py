@@ -86,3 +86,9 @@ def test_after_the_warm_up_the_first_commands_compile_nothing():
     assert out.returncode == 0, out.stderr
     missed = json.loads(out.stdout.strip().splitlines()[-1])
     assert not missed, f"compiled by a first command, not by the warm-up: {missed}"
+
+
+def test_warm_up_refuses_a_bad_process_count(capsys):
+    from cli_checks import bad_usage
+
+    assert "--jobs" in bad_usage(capsys, ["warm-up", "--jobs", "0"])

@@ -121,9 +121,10 @@ def _run_jobs(names: list[str], at_once: int) -> str | None:
             proc = subprocess.Popen([sys.executable, "-m", "singularity_monitor", "warm-up",
                                      "--job", name], stdout=subprocess.DEVNULL, stderr=err)
             running[proc.pid] = (name, proc, err)
-        pid, status, usage = os.wait4(-1, 0)
-        if pid not in running:
+        ended = _wait_any(list(running))
+        if ended is None:
             continue
+        pid, status, usage = ended
         name, proc, err = running.pop(pid)
         proc.returncode = os.waitstatus_to_exitcode(status)
         print(f" {name} {usage.ru_utime + usage.ru_stime:.1f} s CPU", end="", flush=True)
@@ -136,4 +137,15 @@ def _run_jobs(names: list[str], at_once: int) -> str | None:
                 left.wait()
                 left_err.close()
             return f"{name}: {tail}"
+    return None
+
+
+def _wait_any(pids: list[int]) -> tuple[int, int, os.struct_rusage] | None:
+    """The first of our children to end (pid, status, its resource usage), or None after a
+    short wait. Only these pids are waited for: a caller's other children stay its own."""
+    for pid in pids:
+        pid_done, status, usage = os.wait4(pid, os.WNOHANG)
+        if pid_done:
+            return pid_done, status, usage
+    time.sleep(0.05)
     return None
