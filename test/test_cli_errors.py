@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 
+import pace
 import pytest
 from cli_checks import one_line
 from paths import REPO
@@ -60,6 +61,7 @@ def test_negative_positions_still_work(capsys):
 
 
 def _ros(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     env = dict(os.environ, PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-m", "singularity_monitor", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)

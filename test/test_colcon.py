@@ -91,7 +91,7 @@ def run(exe: Path, *args: str, install: Path, cwd: Path, timeout: float = 120,
         **env_extra: str) -> subprocess.CompletedProcess:
     env = installed_env(install) | env_extra
     return subprocess.run([str(exe), *args], cwd=cwd, env=env, capture_output=True, text=True,
-                          timeout=timeout)
+                          timeout=pace.timeout(timeout))
 
 
 def test_installed_layout(workspace):

@@ -16,10 +16,11 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def _run(*args, timeout=120):
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     env = dict(os.environ, PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-m", "singularity_monitor", "demo", *args],
                           cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=pace.timeout(timeout))
+                          timeout=timeout)
 
 
 def test_demo_short_run(tmp_path):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pace
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 
@@ -187,6 +188,7 @@ def test_first_order_above_but_not_certified_warns(state):
 
 
 def _wait_slow(state, count=1, timeout=30.0):
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     import time
     end = time.monotonic() + timeout
     while state.slow.computed < count:

@@ -12,6 +12,7 @@ from paths import REPO
 
 
 def _fleet(*argv: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     env = dict(os.environ, PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-m", "singularity_monitor", "fleet", *argv],
                           cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)

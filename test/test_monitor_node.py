@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import time
 
+import pace
 import pytest
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -81,6 +82,7 @@ class Harness:
                    (self.mon._pub_lambda, self.mon._pub_joint, self.mon._pub_geometry))
 
     def wait(self, cond, what, timeout=10.0):
+        timeout = pace.timeout(timeout)  # stated for a quiet machine
         end = time.monotonic() + timeout
         while not cond():
             if time.monotonic() > end:
@@ -109,6 +111,7 @@ class Harness:
                 if s.name.startswith(f"{NAME}: ")}
 
     def diag_until(self, pred, what, timeout=5.0):
+        timeout = pace.timeout(timeout)  # stated for a quiet machine
         end = time.monotonic() + timeout
         while True:
             st = self.next_diag()

@@ -63,6 +63,7 @@ def test_params_file_process_over_dds_and_sigint(ros_context):
                                  margins.append, 10)
 
         def spin_until(cond, what, timeout=30.0):
+            timeout = pace.timeout(timeout)  # stated for a quiet machine
             end = time.monotonic() + timeout
             while not cond():
                 assert proc.poll() is None, f"monitor exited: {proc.communicate()[1]}"

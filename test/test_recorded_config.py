@@ -14,6 +14,7 @@ import json
 import time
 
 import numpy as np
+import pace
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -56,6 +57,7 @@ def _record_ur5(ctx, out):
     node.create_subscription(JointState, "/singularity_monitor/joint_margins", margins.append, 100)
 
     def spin_until(cond, what, timeout=20.0):
+        timeout = pace.timeout(timeout)  # stated for a quiet machine
         end = time.monotonic() + timeout
         while not cond():
             assert time.monotonic() < end, f"timed out waiting for {what}"

@@ -2,6 +2,7 @@
 with rosbags. No mocks. (ROS isolation: conftest.py.)"""
 import time
 
+import pace
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -34,6 +35,7 @@ def assert_same_cdr(received: bytes, sent_msg, msg_type: str):
 
 
 def spin_until(executor, cond, timeout=10.0):
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     end = time.monotonic() + timeout
     while not cond():
         if time.monotonic() > end:

@@ -18,6 +18,7 @@ import threading
 import time
 from pathlib import Path
 
+import pace
 import pytest
 import yaml
 from mcap.reader import make_reader
@@ -53,6 +54,7 @@ def said(proc: subprocess.Popen, text: str) -> bool:
 
 
 def wait_for(proc: subprocess.Popen, cond, what: str, timeout: float = 90.0) -> None:
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     deadline = time.monotonic() + timeout
     while not cond():
         if proc.poll() is not None:
@@ -66,6 +68,7 @@ def wait_for(proc: subprocess.Popen, cond, what: str, timeout: float = 90.0) -> 
 
 
 def stop(proc: subprocess.Popen, sig: int, timeout: float = 60.0) -> tuple[int, str, str]:
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     proc.send_signal(sig)
     try:
         proc.wait(timeout=timeout)

@@ -6,6 +6,7 @@ import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pace
 import pytest
 from paths import REPO
 
@@ -15,6 +16,7 @@ OFFSETS = [0.0, 0.0, 0.0, 0.1, 0.0, -0.05, 0.2]
 
 
 def _spin_until(executor, cond, timeout=10.0):
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     deadline = time.monotonic() + timeout
     while not cond() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.01)

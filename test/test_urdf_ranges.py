@@ -143,6 +143,7 @@ def test_kernel_failure_is_a_kinematics_error(pr2_chain):
 
 
 def _run(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     env = dict(os.environ, PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-m", "singularity_monitor", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)
