@@ -65,8 +65,10 @@ from singularity_monitor.live.monitor_state import warm_up
 warm_up()  # what the monitor node compiles at start-up
 with tempfile.TemporaryDirectory() as out, contextlib.redirect_stdout(io.StringIO()):
     assert main(["analyze", "--positions", "0.3,0.2,1.0,-1.2,0.5,-0.8,0.1", "--json"]) == 0
-    assert main(["replay", str(resources.reference_bag()), "--out", out, "--no-plots",
+    assert main(["replay", str(resources.reference_bag()), "--out", out + "/r", "--no-plots",
                  "--csv"]) == 0
+    assert main(["validate", str(resources.reference_bag()), "--out", out + "/v",
+                 "--no-plots", "--exact-steps", "2"]) == 0
 missed = {}
 for name, mod in list(sys.modules.items()):
     if name.startswith("singularity_monitor"):
@@ -79,8 +81,9 @@ print(json.dumps(missed))
 
 def test_after_the_warm_up_the_first_commands_compile_nothing():
     """The session's warm-up (conftest.py: `python -m singularity_monitor warm-up`, what make
-    venv and colcon build run) leaves nothing to compile for the monitor's start, analyze and
-    replay in a fresh interpreter: every kernel they call is a hit in numba's cache."""
+    venv and colcon build run) leaves nothing to compile for the monitor's start, analyze,
+    replay and validate in a fresh interpreter: every kernel they call is a hit in numba's
+    cache."""
     out = subprocess.run([sys.executable, "-c", FIRST_COMMANDS], cwd=REPO, capture_output=True,
                          text=True, timeout=pace.timeout(600))
     assert out.returncode == 0, out.stderr

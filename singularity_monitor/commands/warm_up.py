@@ -3,9 +3,9 @@ replay, validate or monitor after set-up starts in seconds instead of compiling.
 
 `make venv` and `colcon build` (setup.py) run it; run it again after moving to another CPU
 (numba's cache is specific to the CPU it was compiled on). Independent kernels compile in
-separate processes at once (--jobs), each filling its part of the cache; then analyze and
-replay run once on the package's reference bag, loading what was compiled and compiling
-what is left. Prints one progress line with the seconds of CPU each group took.
+separate processes at once (--jobs), each filling its part of the cache; then analyze,
+replay and validate run once on the package's reference bag, loading what was compiled and
+compiling what is left. Prints one progress line with the seconds of CPU each group took.
 
 Example:
   python -m singularity_monitor warm-up
@@ -60,8 +60,9 @@ def _kinematics() -> None:
 
 
 def _commands() -> None:
-    """analyze and replay on the reference bag: loads the groups above from the cache and
-    compiles whatever they left (the bag reader's scan, a command's own kernels)."""
+    """analyze, replay and validate on the reference bag: loads the groups above from the
+    cache and compiles whatever they left (the bag reader's scan, a command's own kernels:
+    validate's offset models have no certifier and run the batch margins kernel)."""
     import contextlib
     import io
     import tempfile
@@ -70,9 +71,11 @@ def _commands() -> None:
     from singularity_monitor.commands.main import main
 
     with tempfile.TemporaryDirectory() as out, contextlib.redirect_stdout(io.StringIO()):
+        bag = str(resources.reference_bag())
         codes = [main(["analyze", "--positions", "0,0,0,0,0,0,0"]),
-                 main(["replay", str(resources.reference_bag()), "--out", out, "--no-plots",
-                       "--csv"])]
+                 main(["replay", bag, "--out", f"{out}/replay", "--no-plots", "--csv"]),
+                 main(["validate", bag, "--out", f"{out}/validate", "--no-plots",
+                       "--exact-steps", "2"])]
     if max(codes):
         raise SystemExit(max(codes))
 
