@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>singularity_monitor</name>
-  <version>0.1.0</version>
+  <version>0.3.0</version>
   <description>
     Live and offline singularity margins for serial manipulators: lambda_min of J J^T, the
     per-joint bound on joint-angle errors and the per-virtual-joint bound on link-geometry
@@ -41,10 +41,11 @@
   <exec_depend>python3-jinja2</exec_depend>
   <exec_depend>python3-joblib</exec_depend>
 
-  <!-- No rosdep key on noble, so not listed here: osqp, mcap, zstandard, lz4 (rosdistro has
-       no key for them) and mcap-ros2-support (its key is pip-only, and rosdep's pip install
-       into Ubuntu 24.04's system Python is refused by PEP 668). They are installed with pip
-       into a venv: requirements-jazzy.txt, see docs/install.md. -->
+  <!-- No rosdep key on noble, so not listed here: osqp, mcap, zstandard, lz4, pyarrow
+       (replay's Parquet output), dask, distributed and fsspec (fleet): rosdistro has no key
+       for them; mcap-ros2-support and rosbags (SQLite bags): their keys are pip-only, and
+       rosdep's pip install into Ubuntu 24.04's system Python is refused by PEP 668. They are
+       installed with pip into a venv: requirements-jazzy.txt, see docs/install.md. -->
 
   <test_depend>python3-pytest</test_depend>
 

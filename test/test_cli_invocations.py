@@ -20,6 +20,7 @@ import subprocess
 import sys
 import time
 
+import pace
 import pytest
 from cli_checks import bad_usage, one_line
 from paths import REPO
@@ -101,7 +102,7 @@ def test_sigint_before_the_handlers_is_exit_130_without_a_traceback():
                                 preexec_fn=_sigint_default)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
+        _, err = proc.communicate(timeout=pace.timeout(120))
         if "Traceback" in err and "/singularity_monitor/" not in err:
             continue  # inside the interpreter's start-up (site, runpy): before the package
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, (delay, err)

@@ -18,6 +18,7 @@ import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pace
 import pytest
 import yaml
 from cli_checks import bad_usage, one_line
@@ -216,7 +217,7 @@ def test_multi_line_robot_description_parameter_says_what_to_do():
     text = (erd_robots() / "tiago_description" / "robots" / "tiago.urdf").read_text()
     proc = subprocess.run([sys.executable, "-m", "singularity_monitor", "monitor", "--ros-args",
                            "-p", f"robot_description:={text}"], cwd=REPO, env=_env(),
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=pace.timeout(120))
     one_line(proc.returncode, proc.stderr, "robot_description", "params file", "describe",
              "robot_description topic")
 
@@ -259,7 +260,7 @@ def test_describe_params_file_runs_the_live_monitor(ros_context, tmp_path, capsy
         return None
 
     try:
-        end = time.monotonic() + 90  # a cold numba cache in the child: compiles first
+        end = time.monotonic() + pace.timeout(90)  # a cold numba cache in the child: compiles first
         while status() is None:
             assert proc.poll() is None, f"monitor exited: {proc.communicate()[1]}"
             assert time.monotonic() < end, "no tick from the monitor"
@@ -275,7 +276,7 @@ def test_describe_params_file_runs_the_live_monitor(ros_context, tmp_path, capsy
     finally:
         proc.send_signal(signal.SIGINT)
         try:
-            _, err = proc.communicate(timeout=20)
+            _, err = proc.communicate(timeout=pace.timeout(20))
         except subprocess.TimeoutExpired:
             proc.kill()
             _, err = proc.communicate()

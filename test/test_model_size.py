@@ -8,6 +8,7 @@ row choice, to 1e-15 relative (bit-for-bit where the sums happen to round alike)
 from __future__ import annotations
 
 import numpy as np
+import pace
 import pytest
 from robots import ARM_NAMES, arm_case, our_chain
 
@@ -219,7 +220,7 @@ def test_the_monitor_node_keeps_serving_after_a_long_chain_on_the_topic(ros_cont
         first = h.tick(names, [0.1] * 7)
         h.urdf.publish(String(data=serial_chain_urdf(300, tip="tip")))
         st = h.diag_until(lambda s: "over the limit of 100" in s["inputs"].message,
-                          "the refusal on the inputs status", timeout=20.0)
+                          "the refusal on the inputs status", timeout=pace.timeout(20.0))
         assert st["inputs"].level == DiagnosticStatus.ERROR
         assert "still serving" in st["inputs"].message
         assert h.mon.state.model is model

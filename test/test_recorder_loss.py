@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pace
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -42,6 +43,7 @@ BURST = 2500  # published while the recorder does not spin: > its queue's 1000
 
 
 def spin_until(executor, cond, timeout=20.0) -> None:
+    timeout = pace.timeout(timeout)
     end = time.monotonic() + timeout
     while not cond():
         assert time.monotonic() < end, "timed out"
@@ -49,6 +51,7 @@ def spin_until(executor, cond, timeout=20.0) -> None:
 
 
 def settle(executor, count, quiet_s=1.0, timeout=60.0) -> None:
+    timeout = pace.timeout(timeout)
     end = time.monotonic() + timeout
     last, since = count(), time.monotonic()
     while time.monotonic() - since < quiet_s:

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pace
 import pytest
 from paths import REPO
 from robots import pr2_arm_text
@@ -142,6 +143,7 @@ def test_kernel_failure_is_a_kinematics_error(pr2_chain):
 
 
 def _run(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    timeout = pace.timeout(timeout)  # stated for a quiet machine
     env = dict(os.environ, PYTHONPATH=str(REPO))
     return subprocess.run([sys.executable, "-m", "singularity_monitor", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=timeout)
@@ -163,7 +165,7 @@ def test_urdf_dev_zero_is_refused_under_a_memory_cap():
             "'--positions', '0']))")
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
-                          text=True, timeout=60)
+                          text=True, timeout=pace.timeout(60))
     one_line_error(proc.returncode, proc.stderr, "/dev/zero", "character device")
 
 
