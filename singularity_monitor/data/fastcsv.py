@@ -245,7 +245,7 @@ def write_rows(fh, ints: np.ndarray, floats: np.ndarray, buf: np.ndarray | None 
         buf = np.empty(block * width, dtype=np.uint8)
     for k in range(0, ints.shape[0], block):
         length = _format(ints[k:k + block], floats[k:k + block], buf)
-        fh.write(memoryview(buf)[:length])
+        fh.write(buf[:length].data)  # a memoryview of the formatted bytes, no copy
     return buf
 
 
@@ -269,7 +269,7 @@ class CsvWriter:
         if isinstance(header, str):  # a pre-joined header cannot be quoted any more
             raise TypeError("CsvWriter takes the column names, not a joined header")
         self._fh = fh
-        self._buf = None
+        self._buf: np.ndarray | None = None
         fh.write(header_line(header).encode())
         self._bg = BackgroundWriter(self._write_block, "csv_writer")
 

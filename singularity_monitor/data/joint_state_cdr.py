@@ -136,10 +136,11 @@ def decode(data: bytes, cache: NameCache) -> tuple[int, int, bytes]:
                 raise NoWantedName("names none of the wanted joints")
         names, q = parse_names(data, p)
         key = data[p:q]
-        lid = cache.ids.get(key)
-        if lid is None:
-            lid = cache.add(names)
-            cache.ids[key] = lid
+        known_lid = cache.ids.get(key)
+        if known_lid is None:
+            known_lid = cache.add(names)
+            cache.ids[key] = known_lid
+        lid = known_lid
         cache.last, cache.last_id = key, lid
     count = _U32.unpack_from(data, q)[0]
     q += 4
@@ -198,7 +199,7 @@ def _decode_kernel(buf, offset, length, keys, key_start, key_len, key_lid, lids,
     match a known name list or is odd in any way gets lid -2 (decoded in Python instead).
     Returns the number of positions written."""
     flat_u = flat.view(np.uint64)
-    w = 0
+    w = np.int64(0)  # numba types it int64 either way; spelled out so mypy agrees
     last = 0
     nk = key_len.shape[0]
     for i in range(offset.shape[0]):
@@ -337,16 +338,16 @@ class BatchDecoder:
             return Decoded(log, stamps, lids, counts, flat[:w])
         starts = np.zeros(n, dtype=np.int64)
         np.cumsum(counts[:-1], out=starts[1:])
-        raws = [None] * n
+        raws: list[np.ndarray | None] = [None] * n
         for i in odd.tolist():
             try:
                 lids[i], stamps[i], raw = decode(batch.data(a + i), self.cache)
             except DECODE_ERRORS:
                 lids[i], stamps[i], raw = -1, 0, b""
-            raws[i] = np.frombuffer(raw, dtype="<f8")
-            counts[i] = raws[i].shape[0]
-        for i in range(n):
-            if raws[i] is None:
-                raws[i] = flat[starts[i]:starts[i] + counts[i]]
+            odd_raw = np.frombuffer(raw, dtype="<f8")
+            raws[i] = odd_raw
+            counts[i] = odd_raw.shape[0]
+        pieces = [flat[starts[i]:starts[i] + counts[i]] if piece is None else piece
+                  for i, piece in enumerate(raws)]
         self._keys()
-        return Decoded(log, stamps, lids, counts, np.concatenate(raws) if n else np.zeros(0))
+        return Decoded(log, stamps, lids, counts, np.concatenate(pieces) if n else np.zeros(0))

@@ -29,6 +29,7 @@ bounded (``max_lists``), and so are the sets of names reported as seen or ignore
 from __future__ import annotations
 
 import array
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -261,11 +262,12 @@ class JointStateMerger:
         else:
             if type(names) is not tuple:
                 names = tuple(names)
-            lid = self.cache.by_names.get(names)
-            if lid is None:
+            known_lid = self.cache.by_names.get(names)
+            if known_lid is None:
                 if self.max_lists is not None and len(self.cache.names) >= self.max_lists:
                     self.reset_names()
-                lid = self.cache.add(names)
+                known_lid = self.cache.add(names)
+            lid = known_lid
             if lid >= self._n_maps:
                 self._sync_maps()
             self._last_names, self._last_lid = names, lid
@@ -292,8 +294,7 @@ class JointStateMerger:
             return "empty message (no joint names)"
         if len(names) != pos.shape[0]:
             return f"{len(names)} names but {pos.shape[0]} positions"
-        seen: set[str] = set()
-        dup = sorted({n for n in names if n in seen or seen.add(n)})
+        dup = sorted(n for n, count in Counter(names).items() if count > 1)
         if dup:
             return f"duplicate joint name(s) {', '.join(dup)}"
         return "malformed message"
