@@ -271,7 +271,8 @@ def box_status(node_name: str, hardware_id: str, model, *, latest: float | None,
         return Status(STALE, full, "no tick since the previous publish", hardware_id,
                       tuple(values))
     if outcome == 2:
-        why = ("a tick was inside the singular region" if worst == 2 else
+        # outcome 2 with worst < 2 comes from ``inside``, which needs a witness
+        why = ("a tick was inside the singular region" if worst == 2 or witness is None else
                f"a point of the box is inside the region (lambda_min {witness.lambda_min:.4g} "
                f"< lambda_0): the stated errors, all at once, can make the arm singular")
         return Status(ERROR, full, f"unsafe: {why}", hardware_id, tuple(values))

@@ -51,6 +51,9 @@ PRIMARY = next(f.name for f in FIELDS if f.summary)
 #: distinct joint_states name lists remembered (the cache restarts beyond that)
 NAME_LISTS_MAX = 64
 
+# what a JointState message's positions arrive as: rclpy's array.array or a decoded float64 array
+Positions = Sequence[float] | np.ndarray
+
 #: what the margins kernel may raise when it cannot give a number at a configuration
 _KERNEL_ERRORS = (SingularityMonitorError, ArithmeticError, ValueError, np.linalg.LinAlgError,
                   SystemError)
@@ -400,7 +403,7 @@ class MonitorState:
         self._last_tick = now
 
     def _decode(self, raw: bytes, fallback: Callable[[bytes], tuple] | None
-                ) -> tuple[Sequence[str], Sequence[float]] | None:
+                ) -> tuple[Sequence[str], Positions] | None:
         """(names, positions) of one message, or None (counted: another publisher's joints,
         refused, undecodable)."""
         try:
@@ -425,7 +428,7 @@ class MonitorState:
             self._name_cache = CDR.NameCache(self._name_cache.wanted_names)
         return names, positions
 
-    def on_joint_state(self, names: Sequence[str], positions: Sequence[float], now: float, *,
+    def on_joint_state(self, names: Sequence[str], positions: Positions, now: float, *,
                        lag_s: float | None = None, seq: int | None = None) -> Margins | None:
         """Merge one joint_states message; the tick's margins, or None (no tick).
 
@@ -447,7 +450,7 @@ class MonitorState:
             health.lag(lag_s)
         self.rejected = None
 
-    def _merge_only(self, names: Sequence[str], positions: Sequence[float]) -> bool:
+    def _merge_only(self, names: Sequence[str], positions: Positions) -> bool:
         """Merge one message; True when it makes a tick (the merger's state is complete)."""
         merger = self._merger
         if merger is None:
@@ -462,7 +465,7 @@ class MonitorState:
             return False
         return True
 
-    def _merge(self, names: Sequence[str], positions: Sequence[float],
+    def _merge(self, names: Sequence[str], positions: Positions,
                now: float) -> Margins | None:
         if not self._merge_only(names, positions):
             return None

@@ -129,7 +129,7 @@ class DedicatedSubscription:
     def _run(self) -> None:
         sub, stop_gc, max_take = self.handle, self._stop_gc, self.max_take
         msg_type, on_batch, context = self._msg_type, self._on_batch, self._context
-        event = self._lost_event
+        event, on_lost = self._lost_event, self._on_lost  # an event only where on_lost is given
         wait_set = None
         try:
             with sub, stop_gc, (event if event is not None else _NoLock()):
@@ -143,11 +143,12 @@ class DedicatedSubscription:
                     wait_set.wait(POLL_NS)
                     if self._stopping or not context.ok():
                         break
-                    if ev_index >= 0 and wait_set.is_ready("event", ev_index):
+                    if (event is not None and on_lost is not None and ev_index >= 0
+                            and wait_set.is_ready("event", ev_index)):
                         status = event.take_event()
                         if status is not None and status.total_count_change:
-                            self._on_lost(int(status.total_count_change))
-                    taken = []
+                            on_lost(int(status.total_count_change))
+                    taken: list[tuple[bytes, dict]] = []
                     # what is queued, bounded: the rest wakes the wait set again at once
                     while len(taken) < max_take and not self._stopping:
                         t = sub.take_message(msg_type, True)
@@ -201,6 +202,11 @@ class CdrJointStateOut:
     """A serialised sensor_msgs/JointState with fixed names (frame_id empty): ``position``,
     ``velocity`` and, with ``effort=True``, ``effort`` are writable float64 views on the CDR
     buffer, :meth:`set_stamp` writes header.stamp, :meth:`data` gives the bytes to publish."""
+
+    # set per slot in __init__ (setattr): views on ``_buf``
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
 
     def __init__(self, names: Sequence[str], effort: bool = False):
         from sensor_msgs.msg import JointState

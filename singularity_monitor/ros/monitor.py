@@ -46,9 +46,11 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
+from singularity_monitor.core.margins import MarginModel
 from singularity_monitor.data import joint_state_cdr as JS
 from singularity_monitor.errors import ConfigError
 from singularity_monitor.live.diagnostics import Status
@@ -118,10 +120,10 @@ class MonitorNode(Node):
         # Compile (or load from numba's cache) the merge and margins kernels now: on a fresh
         # install a first-message compile takes seconds, and joint_states would overflow.
         warm_up_monitor()
-        self._out_model = None
+        self._out_model: MarginModel | None = None
         self._prepare_outputs()
 
-        self._urdf_sub = None
+        self._urdf_sub: Subscription | None = None
         if self._urdf_param:
             self._apply_urdf(self._urdf_param)
         else:
@@ -244,6 +246,7 @@ class MonitorNode(Node):
         if error:
             self._log.error(clean(error), throttle_duration_sec=LOG_THROTTLE_S)
             return
+        assert model is not None, "use_urdf keeps a model whenever it reports no error"
         c = model.chain
         self._log.info(clean(f"model: {robot_name} {c.base_link} -> {c.tip_link}, "
                              f"{len(model.joint_names)} joints, "
