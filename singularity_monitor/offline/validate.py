@@ -24,6 +24,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -146,11 +147,13 @@ def _offset_study(traj: Trajectory, solver: ExactSolver, res, e_index: int, step
     sign = -1.0 if dlam > 0 else 1.0
     if e.is_virtual:
         ax = VIRTUAL_AXES.index(e.axis)
+        location = e.location
+        assert location is not None, "a virtual joint sits at a location"
 
         def lam_fn(delta):
             alpha = np.zeros(6)
             alpha[ax] = delta
-            return solver.lambda_min_virtual(traj.q, e.location, alpha)
+            return solver.lambda_min_virtual(traj.q, location, alpha)
     else:
         def lam_fn(delta):
             qp = traj.q.copy()
@@ -197,21 +200,53 @@ def _validate_into(traj: Trajectory, out_dir: Path, factors: Sequence[float],
     model = traj.model
     if uncertainty is None:
         uncertainty = stated_uncertainty(model)
-    l0 = float(model.settings.lambda_0)
     res = model.evaluate_batch(traj.q)
     t = traj.t
     solver = ExactSolver(model, range_rot, range_trans)
-    keys = [e.key for e in model.elements]
+    summary = _summary_head(traj, res, factors)
+    notes = _region_notes(res.outside, summary["lambda_0"])
+    # 1 + 2: the bottleneck of each group and the offsets beyond its bound
+    found, perturbed_plots = _bottleneck_studies(traj, solver, res, factors, summary, notes)
+    # 3: exact margins at the bottleneck steps, then over the trajectory (even subsample)
+    summary["exact_at_bottlenecks"] = _exact_at_bottlenecks(traj, solver, res, found)
+    study = _exact_study(traj, solver, res, exact_steps, progress, notes)
+    summary["exact_over_trajectory"] = _exact_summary(study, model, range_rot, range_trans,
+                                                      notes)
+    # 4: the uncertainty box over every tick
+    summary["box"], box_ticks = _box_summary(model, traj.q, t)
+    summary["notes"] = notes
+    files: list[str] = []
+    if plots:
+        files += _plots(out_dir, traj, res, summary, perturbed_plots, study, box_ticks,
+                        uncertainty)
+    from singularity_monitor.offline.report import validate_report
+
+    summary["uncertainty"] = dict(uncertainty)
+    files.append(validate_report(out_dir, summary, traj, res, files, uncertainty))
+    files.append("summary.json")
+    summary["files"] = files
+    write_json(out_dir / "summary.json", summary)
+    return ValidateResult(summary, files)
+
+
+def _summary_head(traj: Trajectory, res, factors: Sequence[float]) -> dict[str, Any]:
+    """summary.json's first entries: the trajectory, the settings and the nominal minimum of
+    lambda_min (eq. 5)."""
+    model, t = traj.model, traj.t
+    return {"trajectory": traj.info, "robot": model.chain.robot_name,
+            "lambda_0": float(model.settings.lambda_0),
+            "reference": model.settings.reference, "rows": model.settings.rows,
+            "length_scale": float(model.settings.length_scale),
+            "locations": list(model.locations), "ticks": int(len(t)),
+            "nominal_min_lambda_min": float(res.lambda_min.min()),
+            "nominal_min_at_t": float(t[int(np.argmin(res.lambda_min))]),
+            "factors": list(factors),
+            "units": "rad for revolute joints and r* axes, m for prismatic joints and t* axes"}
+
+
+def _region_notes(outside: np.ndarray, l0: float) -> list[str]:
+    """Notes on the ticks inside the singular region (margins 0 there)."""
     notes = []
-    summary = {"trajectory": traj.info, "robot": model.chain.robot_name, "lambda_0": l0,
-               "reference": model.settings.reference, "rows": model.settings.rows,
-               "length_scale": float(model.settings.length_scale),
-               "locations": list(model.locations), "ticks": int(len(t)),
-               "nominal_min_lambda_min": float(res.lambda_min.min()),
-               "nominal_min_at_t": float(t[int(np.argmin(res.lambda_min))]),
-               "factors": list(factors),
-               "units": "rad for revolute joints and r* axes, m for prismatic joints and t* axes"}
-    outside = res.outside
     if (~outside).mean() > 0.9:
         notes.append(f"{100 * (~outside).mean():.0f}% of the ticks are inside the singular region: "
                      f"lambda_0 = {l0:g} may not suit this arm's size or units (see "
@@ -220,13 +255,19 @@ def _validate_into(traj: Trajectory, out_dir: Path, factors: Sequence[float],
         notes.append(f"the recorded trajectory itself enters the singular region in "
                      f"{int((~outside).sum())} ticks (margins 0 there): bottlenecks are sought "
                      "among the ticks outside it")
-    files = []
-    perturbed_plots = []
+    return notes
 
-    # 1 + 2: the bottleneck of each group and the offsets beyond its bound
+
+def _bottleneck_studies(traj: Trajectory, solver: ExactSolver, res, factors: Sequence[float],
+                        summary: dict[str, Any], notes: list[str]
+                        ) -> tuple[dict[str, tuple[int, int]], list[tuple]]:
+    """Steps 1 + 2 per group: its bottleneck and offset runs into ``summary``; the bottlenecks
+    found (summary key -> (element, step)) and the offset plots to draw."""
+    model, t = traj.model, traj.t
     found = {}
+    perturbed_plots = []
     for virtual, key, runs_key, fname, fig, what in _GROUPS:
-        b = _group_bottleneck(model, res, outside, virtual)
+        b = _group_bottleneck(model, res, res.outside, virtual)
         if b is None:
             summary[key] = None
             if not virtual:
@@ -241,8 +282,14 @@ def _validate_into(traj: Trajectory, out_dir: Path, factors: Sequence[float],
         perturbed_plots.append((fname, runs, entry["unit"],
                                 f"{what} {entry['name']} (bound γ = {entry['margin']:.4g} "
                                 f"{entry['unit']} at t = {entry['t']:.2f} s), cf. {fig}"))
+    return found, perturbed_plots
 
-    # 3: exact margins at the bottleneck steps
+
+def _exact_at_bottlenecks(traj: Trajectory, solver: ExactSolver, res,
+                          found: dict[str, tuple[int, int]]) -> dict[str, dict]:
+    """Step 3 at each bottleneck's step: every element's first-order bound, certified radius
+    and exact margins (both signs)."""
+    model, t = traj.model, traj.t
     nj = model.n_joints
     exact_at = {}
     for name, key in (("joint_bottleneck_step", "bottleneck_joint"),
@@ -259,10 +306,30 @@ def _validate_into(traj: Trajectory, out_dir: Path, factors: Sequence[float],
                                                          res.virtual_margin[k],
                                                          res["certified"][k, nj:],
                                                          ex.virtual_plus, ex.virtual_minus)}
-    summary["exact_at_bottlenecks"] = exact_at
+    return exact_at
 
-    # 3: exact margins over the trajectory (even subsample)
-    n = len(t)
+
+@dataclass
+class _ExactStudy:
+    """Step 3 over the trajectory: at ``steps``, the first-order bounds ``gam``, certified
+    radii ``cert`` and exact margins ``exact`` (steps x elements), their ratios to the exact
+    margin and where each is above it."""
+
+    steps: np.ndarray
+    gam: np.ndarray
+    cert: np.ndarray
+    exact: np.ndarray
+    ratio: np.ndarray
+    cratio: np.ndarray
+    optimistic: np.ndarray
+    above: np.ndarray
+    ticks: int  # of the whole trajectory (the steps are a subsample when fewer)
+
+
+def _exact_study(traj: Trajectory, solver: ExactSolver, res, exact_steps: int,
+                 progress: bool, notes: list[str]) -> _ExactStudy:
+    """The exact margins at ``exact_steps`` evenly spread steps, against the bounds."""
+    n = len(traj.t)
     steps = np.unique(np.linspace(0, n - 1, min(n, max(int(exact_steps), 1))).round().astype(int))
     if len(steps) < n:
         notes.append(f"exact margins over the trajectory: {len(steps)} of {n} steps, evenly "
@@ -285,8 +352,16 @@ def _validate_into(traj: Trajectory, out_dir: Path, factors: Sequence[float],
         cratio = np.where(np.isfinite(exact) & (exact > 0), cert / exact, np.nan)
     opt = np.vectorize(_optimistic)(gam, exact) if gam.size else np.zeros_like(gam, bool)
     above = np.vectorize(_above)(cert, exact) if gam.size else np.zeros_like(gam, bool)
+    return _ExactStudy(steps, gam, cert, exact, ratio, cratio, opt, above, n)
+
+
+def _exact_summary(study: _ExactStudy, model, range_rot: float, range_trans: float,
+                   notes: list[str]) -> dict[str, Any]:
+    """summary.json's ``exact_over_trajectory``: the ratios overall and per element."""
+    steps, exact, ratio, cratio = study.steps, study.exact, study.ratio, study.cratio
+    opt, above = study.optimistic, study.above
     per = []
-    for c, name in enumerate(keys):
+    for c, name in enumerate(e.key for e in model.elements):
         fr = ratio[:, c][np.isfinite(ratio[:, c])]
         cr = cratio[:, c][np.isfinite(cratio[:, c])]
         per.append({"name": name,
@@ -303,8 +378,8 @@ def _validate_into(traj: Trajectory, out_dir: Path, factors: Sequence[float],
     if above.any():
         notes.append(f"BUG: a certified radius exceeds the exact margin in {int(above.sum())} "
                      "(tick, element) pairs; please report it with this bag")
-    summary["exact_over_trajectory"] = {
-        "steps": [int(s) for s in steps], "subsampled": bool(len(steps) < n),
+    return {
+        "steps": [int(s) for s in steps], "subsampled": bool(len(steps) < study.ticks),
         "search_range": {"rotation_rad": range_rot, "translation_m": range_trans},
         "fraction_optimistic": float(opt.mean()) if opt.size else 0.0,
         "fraction_steps_any_optimistic": float(opt.any(axis=1).mean()) if opt.size else 0.0,
@@ -321,46 +396,42 @@ def _validate_into(traj: Trajectory, out_dir: Path, factors: Sequence[float],
         "per_coordinate": per,
     }
 
-    # 4: the uncertainty box over every tick
-    summary["box"], box_ticks = _box_summary(model, traj.q, t)
-    summary["notes"] = notes
-    if plots:
-        from singularity_monitor.offline import plots as P
-        from singularity_monitor.offline import validate_plots as VP
 
-        for fname, runs, unit, title in perturbed_plots:
-            curves = {f"{r['factor']:g} × bound ({r['offset']:+.4g} {unit})": r["_lam"]
-                      for r in runs}
-            files.append(VP.offset_plot(out_dir / fname, t, res.lambda_min, curves, l0, title,
-                                       model))
-        files.append(VP.exact_ratio_plot(out_dir / "exact_ratio.png", keys, ratio,
-                                        f"First-order estimate vs exact margin over {len(steps)} "
-                                        "steps (> 1: optimistic)",
-                                        {summary[k]["name"]: w for k, w in
-                                         (("bottleneck_joint", "joint bottleneck"),
-                                          ("bottleneck_virtual_joint", "geometry bottleneck"))
-                                         if summary.get(k)}))
-        three = {summary[k]["name"]: (keys.index(summary[k]["name"]),
-                                      model.elements[keys.index(summary[k]["name"])].unit)
-                 for k in ("bottleneck_joint", "bottleneck_virtual_joint") if summary.get(k)}
-        if three:
-            files.append(VP.three_margins_plot(
-                out_dir / "bottleneck_margins.png", t[steps],
-                {name: (gam[:, c], cert[:, c], exact[:, c], unit)
-                 for name, (c, unit) in three.items()},
-                {name: P.element_uncertainty(model.elements[c], uncertainty)
-                 for name, (c, _) in three.items()}, ~outside[steps]))
-        if box_ticks is not None:
-            files.append(P.box_plot(out_dir / "box_scale.png", t, box_ticks[0], box_ticks[1],
+def _plots(out_dir: Path, traj: Trajectory, res, summary: dict[str, Any],
+           perturbed_plots: list[tuple], study: _ExactStudy, box_ticks: tuple | None,
+           uncertainty: dict) -> list[str]:
+    """The offset, exact-ratio, bottleneck-margins and box plots; their file names."""
+    from singularity_monitor.offline import plots, validate_plots
+
+    model, t = traj.model, traj.t
+    l0, outside, steps = summary["lambda_0"], res.outside, study.steps
+    keys = [e.key for e in model.elements]
+    files = []
+    for fname, runs, unit, title in perturbed_plots:
+        curves = {f"{r['factor']:g} × bound ({r['offset']:+.4g} {unit})": r["_lam"]
+                  for r in runs}
+        files.append(validate_plots.offset_plot(out_dir / fname, t, res.lambda_min, curves, l0,
+                                                title, model))
+    files.append(validate_plots.exact_ratio_plot(
+        out_dir / "exact_ratio.png", keys, study.ratio,
+        f"First-order estimate vs exact margin over {len(steps)} steps (> 1: optimistic)",
+        {summary[k]["name"]: w for k, w in (("bottleneck_joint", "joint bottleneck"),
+                                            ("bottleneck_virtual_joint", "geometry bottleneck"))
+         if summary.get(k)}))
+    three = {summary[k]["name"]: (keys.index(summary[k]["name"]),
+                                  model.elements[keys.index(summary[k]["name"])].unit)
+             for k in ("bottleneck_joint", "bottleneck_virtual_joint") if summary.get(k)}
+    if three:
+        files.append(validate_plots.three_margins_plot(
+            out_dir / "bottleneck_margins.png", t[steps],
+            {name: (study.gam[:, c], study.cert[:, c], study.exact[:, c], unit)
+             for name, (c, unit) in three.items()},
+            {name: plots.element_uncertainty(model.elements[c], uncertainty)
+             for name, (c, _) in three.items()}, ~outside[steps]))
+    if box_ticks is not None:
+        files.append(plots.box_plot(out_dir / "box_scale.png", t, box_ticks[0], box_ticks[1],
                                     ~outside))
-    from singularity_monitor.offline.report import validate_report
-
-    summary["uncertainty"] = dict(uncertainty)
-    files.append(validate_report(out_dir, summary, traj, res, files, uncertainty))
-    files.append("summary.json")
-    summary["files"] = files
-    write_json(out_dir / "summary.json", summary)
-    return ValidateResult(summary, files)
+    return files
 
 
 def format_table(s: dict) -> str:
