@@ -20,9 +20,14 @@ import json
 import math
 import os
 import textwrap
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from singularity_monitor.errors import UsageError, one_line
+
+if TYPE_CHECKING:  # the core loads when the command runs (help stays fast)
+    from singularity_monitor.core.describe import JointRow
 
 #: why a parameter is set so, where a user reads it (the params file describe writes and
 #: config/monitor_template.yaml); every other parameter's comment is its declaration's
@@ -105,7 +110,7 @@ def _block(text: str, indent: str) -> str:
     return json.dumps(text)
 
 
-def params_yaml(values: dict[str, object], header: str) -> str:
+def params_yaml(values: Mapping[str, object], header: str) -> str:
     """The monitor's params file: every declared parameter (``values`` over the declaration's
     defaults) with its comment, under ``/**: ros__parameters:`` (any node name)."""
     from singularity_monitor.live.monitor_config import MonitorConfig
@@ -137,7 +142,7 @@ def template_text() -> str:
     return params_yaml({}, TEMPLATE_HEADER)
 
 
-def _chain_values(suggestion, urdf_text: str) -> dict[str, object]:
+def _chain_values(suggestion, urdf_text: str) -> dict[str, str | float]:
     settings = suggestion.settings
     return {"robot_description": urdf_text, "base_link": suggestion.base_link,
             "tip_link": suggestion.tip_link, "lambda_0": settings.lambda_0,
@@ -151,7 +156,7 @@ def _pick(description, robot, base: str | None, tip: str | None):
 
     if (base is None) != (tip is None):
         raise UsageError("--base and --tip go together (the chain for the params file)")
-    if base is None:
+    if base is None or tip is None:  # both None (checked above)
         if not description.chains:
             raise UsageError(f"{description.robot_name!r} has no movable serial chain the "
                              "monitor can use" + "".join(f"; {r}" for r in description.refused[:1]))
@@ -165,7 +170,8 @@ def _pick(description, robot, base: str | None, tip: str | None):
 def _tree_lines(description) -> list[str]:
     """The link tree, depth-first, each link with the joint above it (type, limits)."""
     lines: list[str] = []
-    stack: list[tuple[str, int, object]] = [(r, 0, None) for r in reversed(description.roots)]
+    stack: list[tuple[str, int, JointRow | None]] = [
+        (r, 0, None) for r in reversed(description.roots)]
     while stack:
         link, depth, joint = stack.pop()
         line = "  " * depth + link

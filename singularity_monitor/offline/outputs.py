@@ -11,11 +11,25 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING, BinaryIO, Protocol
 
 import numpy as np
 
 from singularity_monitor.data.outdir import make_dir, open_new, write_bytes, write_marker
 from singularity_monitor.errors import ReplayError
+
+if TYPE_CHECKING:
+    from singularity_monitor.data.parquet import ParquetWriter
+
+
+class TableWriter(Protocol):
+    """The role the per-tick table writers share (:class:`~singularity_monitor.data.fastcsv.
+    CsvWriter`, :class:`~singularity_monitor.data.parquet.ParquetWriter`): blocks of rows in a
+    background thread, ``close()`` waits and re-raises a write error."""
+
+    def write(self, ints: np.ndarray, floats: np.ndarray) -> None: ...
+
+    def close(self) -> None: ...
 
 __all__ = ["TableSink", "prepare_out", "write_json"]
 
@@ -49,6 +63,10 @@ class TableSink:
 
         self.path = Path(path)
         self.rows = 0
+        self.tmp: Path
+        self._fh: BinaryIO | None = None  # the CSV's file (pyarrow opens the Parquet's)
+        self._parquet: ParquetWriter | None = None  # also writes columns, and abandons itself
+        self._writer: TableWriter
         try:
             if self.path.suffix == ".csv":
                 from singularity_monitor.data.fastcsv import CsvWriter
@@ -59,16 +77,16 @@ class TableSink:
             else:
                 from singularity_monitor.data.parquet import ParquetWriter
 
-                self._fh = None
                 # a fresh regular file of ours at the .part name before pyarrow opens it
                 os.close(open_new(self.path.with_name(self.path.name + ".part")))
-                self._writer = ParquetWriter(self.path, table.column_specs(model), config)
-                self.tmp = self._writer.tmp
+                self._writer = self._parquet = ParquetWriter(self.path,
+                                                             table.column_specs(model), config)
+                self.tmp = self._parquet.tmp
         except OSError as exc:
             raise ReplayError(f"cannot write {self.path}: {exc.strerror or exc}") from None
         except BaseException:  # a stop while the file was being opened: nobody can abandon it
             tmp = getattr(self, "tmp", None) or self.path.with_name(self.path.name + ".part")
-            if getattr(self, "_fh", None) is not None:
+            if self._fh is not None:
                 self._fh.close()
             tmp.unlink(missing_ok=True)
             raise
@@ -78,8 +96,8 @@ class TableSink:
         from singularity_monitor.offline import table
 
         try:
-            if self._fh is None:
-                self._writer.write_columns([stamp_ns, log_ns], table.float_columns(t, res))
+            if self._parquet is not None:
+                self._parquet.write_columns([stamp_ns, log_ns], table.float_columns(t, res))
             else:
                 self._writer.write(np.column_stack([stamp_ns, log_ns]),
                                    table.float_block(t, res))
@@ -104,13 +122,14 @@ class TableSink:
     def abandon(self) -> None:
         """Remove the partial file (never raises)."""
         try:
-            if self._fh is None:
-                self._writer.abandon()
+            if self._parquet is not None:
+                self._parquet.abandon()
             else:
                 try:
                     self._writer.close()
                 except OSError:
                     pass
-                self._fh.close()
+                if self._fh is not None:
+                    self._fh.close()
         finally:
             self.tmp.unlink(missing_ok=True)

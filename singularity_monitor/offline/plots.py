@@ -40,7 +40,7 @@ JOINT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2"
 AXIS_COLORS = {"x": "#1f77b4", "y": "#ff7f0e", "z": "#2ca02c"}
 #: The singular region D (eq. 5): the λ0 line and the shaded band.
 D_COLOR = "#d62728"
-UNCERTAINTY_STYLE = {"color": "black", "ls": ":", "lw": 1.6}
+UNCERTAINTY_STYLE: dict[str, Any] = {"color": "black", "ls": ":", "lw": 1.6}
 #: Qualifiers shown with a field's schema label wherever it appears (plots and report.html).
 QUALIFIERS = {"margin": "first-order estimate"}
 
@@ -221,9 +221,10 @@ def margin_limits(values: np.ndarray, extra: Sequence[float] = ()) -> tuple[floa
 
 #: How each margin series is drawn when several share an axis (one colour per element):
 #: the guarantees solid and dotted, the paper's first-order estimate dashed.
-LAYER_STYLE = {"certified": {"ls": "-", "lw": 1.5},
-               "exact": {"ls": (0, (4, 1.5, 1, 1.5)), "lw": 1.4},
-               "margin": {"ls": (0, (5, 2.5)), "lw": 1.0, "alpha": 0.85}}
+LAYER_STYLE: dict[str, dict[str, Any]] = {
+    "certified": {"ls": "-", "lw": 1.5},
+    "exact": {"ls": (0, (4, 1.5, 1, 1.5)), "lw": 1.4},
+    "margin": {"ls": (0, (5, 2.5)), "lw": 1.0, "alpha": 0.85}}
 LAYER_TEXT = {"certified": "certified radius (a guarantee)", "exact": "exact margin",
               "margin": "first-order estimate (the paper's)"}
 
@@ -268,8 +269,9 @@ def _margin_axes(ax, t, layers: Sequence[tuple[str, np.ndarray]], names: Sequenc
             ax.plot([], [], color=color, label=f"{wrap_name(name)} ({what})")
             continue
         ax.plot([], [], color=color, lw=2, label=wrap_name(name))
-        if not entered and minima and minima[k]:
-            ax.plot(minima[k][1], minima[k][0], "v", color=color, ms=6)
+        smallest = minima[k] if minima else None
+        if not entered and smallest:
+            ax.plot(smallest[1], smallest[0], "v", color=color, ms=6)
             continue
         pick = np.where(away, masked, np.nan) if away is not None else masked
         if not np.isnan(pick).all():
@@ -328,7 +330,7 @@ def replay_plots(out_dir: Path, model, series, locations: Sequence[str],
     ``summary``: replay's summary dict, whose exact minima place the ▼ markers."""
     plt = pyplot()
     out_dir = Path(out_dir)
-    files = []
+    files: list[str] = []
     if series is None or len(series.t) == 0:
         return files
     t, lam = series.t, series["lambda_min"]
@@ -415,6 +417,7 @@ def _geometry_plot(plt, out_dir: Path, model, loc: str, idx: list[int], t, serie
     first-order bound, :func:`_layers`) of the translation axes
     (left, m) and the rotation axes (right, rad) of the uncertainty chain after ``loc``; one
     legend for all four (the axis colours are shared: tx and rx are both x's)."""
+    from matplotlib.artist import Artist
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -427,8 +430,9 @@ def _geometry_plot(plt, out_dir: Path, model, loc: str, idx: list[int], t, serie
     a_t = fig.add_subplot(gs[0, 0])
     axes = [[a_t, fig.add_subplot(gs[0, 1], sharex=a_t)],
             [fig.add_subplot(gs[1, 0], sharex=a_t), fig.add_subplot(gs[1, 1], sharex=a_t)]]
-    handles = [Line2D([], [], color=AXIS_COLORS[a], lw=1.6, label=f"{a} axis: t{a}, r{a}")
-               for a in "xyz"]
+    handles: list[Artist] = [
+        Line2D([], [], color=AXIS_COLORS[a], lw=1.6, label=f"{a} axis: t{a}, r{a}")
+        for a in "xyz"]
     clipped = False
     for c, (what, pick) in enumerate((("translation", lambda e: e.is_translation),
                                       ("rotation", lambda e: not e.is_translation))):

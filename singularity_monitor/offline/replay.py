@@ -71,8 +71,8 @@ class Pass:
     the model, running stats, the decimated series (None when not kept), the clock and first
     tick time of the table's ``t`` column, and what the source saw."""
 
-    model: MarginModel | None
-    stats: RunStats | None
+    model: MarginModel
+    stats: RunStats
     series: Series | None
     clock: str
     t0: int | None
@@ -112,6 +112,7 @@ def stream(src: BagSource, table_path: Path | None, keep_series: bool = True,
         for blk in src.blocks():
             interrupt.check()  # a Ctrl-C or SIGTERM swallowed inside a compile stops here
             model = src.model
+            assert model is not None, "a block comes only once the source has its model"
             if stats is None:
                 stats = RunStats(model)
                 series = Series(model.fields) if keep_series else None
@@ -132,18 +133,21 @@ def stream(src: BagSource, table_path: Path | None, keep_series: bool = True,
                 observe(res)
             if series is not None:
                 series.add(t, res.values)
-        if stats is None and src.model is not None:
-            stats = RunStats(src.model)
-        if check and src.model is not None:
-            src.check_ticks(stats.ticks if stats is not None else 0)
+        model = src.model
+        assert model is not None, "blocks() raises ReplayError when the bag gives no model"
+        if stats is None:
+            stats = RunStats(model)
+        if check:
+            src.check_ticks(stats.ticks)
         if sink is not None:
-            sink, s = None, sink
-            s.close()
+            finished = sink
+            sink = None  # closed (or failed closing): not abandoned below
+            finished.close()
     except BaseException:
         if sink is not None:
             sink.abandon()
         raise
-    return Pass(src.model, stats, series, clock, t0 if given_t0 is None else given_t0,
+    return Pass(model, stats, series, clock, t0 if given_t0 is None else given_t0,
                 src.facts())
 
 
@@ -212,7 +216,8 @@ def _checking_plot_locations(factory: ModelFactory, wanted: list[str]) -> ModelF
     left out after the whole bag was read)."""
     def make(urdf_text, recorded=None):
         model = factory(urdf_text, recorded)
-        have = list(dict.fromkeys(e.location for e in model.virtual_elements))
+        have = list(dict.fromkeys(e.location for e in model.virtual_elements
+                                  if e.location is not None))  # every virtual element has one
         bad = [loc for loc in wanted if loc not in have]
         if bad:
             raise ReplayError(f"--plot-location {bad[0]}: no geometry errors there (locations: "
@@ -228,9 +233,9 @@ def _time_base_name(clock: str) -> str:
 
 def _default_plot_locations(model: MarginModel, summary: dict) -> list[str]:
     b = summary.get("bottleneck_virtual_joint")
-    if b:
-        return [model.elements[[e.key for e in model.elements].index(b["name"])].location]
-    return list(model.locations[:1])
+    location = (model.elements[[e.key for e in model.elements].index(b["name"])].location
+                if b else None)  # a virtual joint's element: always at a location
+    return [location] if location is not None else list(model.locations[:1])
 
 
 def bag_summary(run: Pass) -> dict:
@@ -315,5 +320,6 @@ def read_trajectory(bag, model_factory: ModelFactory, urdf_given: bool = False,
             "urdf_source": src.urdf_source or "--urdf", "joint_states_topic": src.topic,
             "skipped": src.skipped_summary(),
             "read": read_report(src.report)}
+    assert src.model is not None, "blocks() raises ReplayError when the bag gives no model"
     return Trajectory(src.model, log_ns, stamp_ns, np.concatenate([b.q for b in blocks]), info)
 

@@ -270,6 +270,7 @@ class BagSource:
     def _flush(self) -> Block:
         part = Decoded.join(self._parts)
         self._parts, self._held = [], 0
+        assert self.merger is not None, "parts are held only once the model (and merger) exist"
         q, status = self.merger.merge_arrays(part.lid, part.count, part.flat)
         self.skipped.add(status)
         tick = status == TICK
@@ -289,6 +290,8 @@ class BagSource:
         return self.facts().skipped_summary()
 
     def check_ticks(self, ticks: int) -> None:
+        """ReplayError when no tick came out (after :meth:`blocks`, which sets the model)."""
+        assert self.model is not None, "blocks() raises ReplayError when the bag gives no model"
         self.facts().check_ticks(self.model, ticks)
 
 
@@ -356,8 +359,9 @@ def recorder_loss(bag: Path, topic: str) -> int | None:
         else None
 
 
-def state_before(bag: Path, model_factory: ModelFactory, urdf_given: bool, urdf_text,
-                 topic: str, boundaries: list[int], start: int) -> dict:
+def state_before(bag: Path, model_factory: ModelFactory, urdf_given: bool,
+                 urdf_text: str | None, topic: str | None, boundaries: list[int], start: int
+                 ) -> dict:
     """The chain joints known (merged, by name) just before chunk ``start``, exactly as a pass
     from the beginning of the bag would have them: the chunk ranges between the clean
     ``boundaries`` before ``start`` are merged backwards, each from nothing, and a joint takes
@@ -371,6 +375,7 @@ def state_before(bag: Path, model_factory: ModelFactory, urdf_given: bool, urdf_
                         chunk_range=(a, b))
         for _blk in src.blocks():
             pass
+        assert src.model is not None and src.merger is not None, "set by blocks()"
         names = src.model.chain.names
         for name, value in src.merger.known_by_name().items():
             known.setdefault(name, value)

@@ -40,7 +40,7 @@ def merge_passes(plan, passes: Sequence[Pass]) -> Pass:
     return Pass(first.model, stats, None, plan.clock, plan.t0, facts)
 
 
-def merge_histograms(hists) -> np.ndarray:
-    """The sum of per-range tick histograms (all on the same bins)."""
+def merge_histograms(hists) -> np.ndarray | None:
+    """The sum of per-range tick histograms (all on the same bins); None when no range has one."""
     hists = [np.asarray(h, dtype=np.int64) for h in hists if h is not None]
     return np.sum(hists, axis=0) if hists else None

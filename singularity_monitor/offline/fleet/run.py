@@ -23,6 +23,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,6 +42,9 @@ from singularity_monitor.offline.fleet.tasks import (
     run_range,
 )
 from singularity_monitor.offline.outputs import prepare_out
+
+if TYPE_CHECKING:  # dask loads only when a fleet runs
+    from distributed import Future
 
 __all__ = ["FleetResult", "run_fleet"]
 
@@ -93,7 +97,7 @@ def _run_locked(bags: list[str], layout: Layout, options: FleetOptions, client,
     rows: dict[str, dict] = {}
     hists: dict[str, object] = {}
     status: dict[str, str] = {}
-    finishing: dict[str, object] = {}
+    finishing: dict[str, Future] = {}  # the bag's finish_bag task
     tasks: list = []
     for url, fut in zip(bags, plans):
         try:

@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
 from singularity_monitor.data.bag import clean_boundaries
+from singularity_monitor.data.bag.mcap_storage import McapStorage
 from singularity_monitor.data.outdir import make_dir, remove_tree
 from singularity_monitor.errors import ReplayError, SingularityMonitorError, one_line
 from singularity_monitor.offline.fleet.bags import bag_id, fingerprint, local_bag
@@ -142,7 +144,7 @@ def _split(plan: Plan, bag, options: FleetOptions) -> None:
     reader = src.open()
     chunks = reader.chunks()
     counts, counted_by = reader.expected_counts()
-    if chunks is None or counted_by != "summary":  # no chunk index or no statistics: whole
+    if chunks is None or counts is None or counted_by != "summary":  # no index/statistics
         return
     total = sum(c.messages.get(src.topic, 0) for c in chunks)
     if total <= options.max_ticks:
@@ -182,7 +184,9 @@ def _split(plan: Plan, bag, options: FleetOptions) -> None:
     wanted = {src.topic} | set(src.rd_topics)
     plan.read_expected = {t: n for t, n in counts.items()
                           if t in wanted or t.lstrip("/") in wanted}
-    plan.read_notes = list(reader.storage.notes) + reader.metadata_notes()
+    storage = reader.storage
+    assert isinstance(storage, McapStorage), "only an MCAP storage has a chunk index"
+    plan.read_notes = list(storage.notes) + reader.metadata_notes()
     plan.bytes_total = sum(f.stat().st_size for f in reader.files)
     plan.chunks_total = len(chunks)
 
@@ -212,7 +216,7 @@ def run_range(plan: Plan, k: int, out: str, options: FleetOptions) -> RangeResul
 
     numba.set_num_threads(1)  # one worker process = one core; parallelism is across tasks
     layout = Layout(out)
-    part = f"margins/bag={plan.bag_id}/part-{k:05d}.parquet"  # checked below, in the try
+    part: Path | str = f"margins/bag={plan.bag_id}/part-{k:05d}.parquet"  # checked in the try
     result = RangeResult(k)
     hists: list[np.ndarray] = []
 
@@ -258,22 +262,23 @@ def finish_bag(plan: Plan, out: str, options: FleetOptions, *results: RangeResul
     """Task: merge a bag's ranges, write its summary.json and manifest; its summary row (and
     tick histogram) for the fleet summary."""
     layout = Layout(out)
-    results = list(results)
+    range_results = list(results)
     try:
-        if plan.ranges is not None and any(r.damaged for r in results):
+        if plan.ranges is not None and any(r.damaged for r in range_results):
             plan = replace(plan, ranges=None)
-            results = [run_range(plan, 0, out, options)]
-        error = next((r.error for r in results if r.error), None)
+            range_results = [run_range(plan, 0, out, options)]
+        error = next((r.error for r in range_results if r.error), None)
         if error is not None:
             raise ReplayError(error)
-        run = merge_passes(plan, [r.run for r in results])
+        # every range without an error has its pass
+        run = merge_passes(plan, [r.run for r in range_results if r.run is not None])
         run.facts.check_ticks(run.model, run.stats.ticks)
-        parts = [r.part for r in results if r.part]
+        parts = [r.part for r in range_results if r.part]
         summary = bag_summary(run)
         summary["uncertainty"] = stated_uncertainty(run.model)  # as replay's summary.json
         summary["files"] = [f"{layout.part_dir(plan.bag_id).relative_to(layout.out)}/{p}"
                             for p in parts]
-        summary["fleet"] = {"bag_id": plan.bag_id, "ranges": len(results),
+        summary["fleet"] = {"bag_id": plan.bag_id, "ranges": len(range_results),
                             "fingerprint": plan.fingerprint}
         part_dir = layout.part_dir(plan.bag_id)  # checked: not a link planted in --out
         for name in os.listdir(part_dir) if os.path.isdir(part_dir) else []:
@@ -282,7 +287,7 @@ def finish_bag(plan: Plan, out: str, options: FleetOptions, *results: RangeResul
         make_dir(layout.out, layout.bag_dir(plan.bag_id).relative_to(layout.out))
         write_json(layout.summary(plan.bag_id), summary)
         row = summary_row(summary, plan.bag_id)
-        hist = merge_histograms([r.hist for r in results])
+        hist = merge_histograms([r.hist for r in range_results])
         layout.write_manifest(plan.bag_id, {
             "bag": plan.url, "fingerprint": plan.fingerprint, "config": plan.config,
             "parts": [file_entry(layout.part(plan.bag_id, int(p[5:10]))) for p in parts],
