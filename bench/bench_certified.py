@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from singularity_monitor import resources
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.certified import CertifiedModel, Uncertainty
 from singularity_monitor.core.margins import MarginModel, MarginSettings
 from singularity_monitor.core.urdf import load_urdf
@@ -83,8 +83,8 @@ def main() -> int:
     tw, f0, t0_, pr, re = cm._arrays
 
     def margins_kernel(q):
-        K.margins_kernel(q, tw, f0, t0_, pr, re, cm._rows, cm._reference, cm.lambda_0,
-                         cm._locs, eig, dcol, mcol, dloc, mloc)
+        kinematics.margins_kernel(q, tw, f0, t0_, pr, re, cm._rows, cm._reference, cm.lambda_0,
+                                  cm._locs, eig, dcol, mcol, dloc, mloc)
 
     def tick_kernel(q):
         tick_kernel(q, *targs, eig, dcol, mcol, dloc, mloc, radius, lamprime, box)

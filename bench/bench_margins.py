@@ -80,10 +80,10 @@ def main() -> int:
         robot = rtb.Robot.URDF(str(urdf))
     tip = d["tip_link"]
     # Same arm: rtb's base-frame Jacobian equals our end-effector-reference Jacobian.
-    from singularity_monitor.core import kinematics as K
+    from singularity_monitor.core import kinematics
 
-    agree = max(np.abs(robot.jacob0(q, end=tip) - K.jacobian(chain, q, "end_effector")).max()
-                for q in qs[:20])
+    agree = max(np.abs(robot.jacob0(q, end=tip)
+                       - kinematics.jacobian(chain, q, "end_effector")).max() for q in qs[:20])
     robot.jacobm(qs[0], end=tip)
     theirs = per_call_us(lambda q: robot.jacobm(q, end=tip), qs[:args.rtb])
 

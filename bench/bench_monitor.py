@@ -138,7 +138,7 @@ def main() -> int:
     from singularity_monitor import resources
     from singularity_monitor.core.urdf import load_urdf
     from singularity_monitor.live.monitor_config import MonitorConfig
-    from singularity_monitor.ros import qos as U
+    from singularity_monitor.ros import qos
 
     root = a.package_root.resolve()
     env = dict(os.environ, PYTHONPATH=str(root))
@@ -158,9 +158,9 @@ def main() -> int:
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     chain = load_urdf(resources.pr2_urdf()).chain("torso_lift_link", "l_gripper_tool_frame")
-    latched = node.create_publisher(String, "robot_description", U.ROBOT_DESCRIPTION_QOS)
+    latched = node.create_publisher(String, "robot_description", qos.ROBOT_DESCRIPTION_QOS)
     latched.publish(String(data=resources.pr2_urdf().read_text()))
-    js = node.create_publisher(JointState, "joint_states", U.TICK_QOS)
+    js = node.create_publisher(JointState, "joint_states", qos.TICK_QOS)
     latency: list[int] = []
     ages: list[int] = []
     newest = [0]
@@ -175,7 +175,7 @@ def main() -> int:
             received[0] += 1
             latency.append(now - stamp)
 
-    node.create_subscription(JointState, "/singularity_monitor/scalars", on_tick, U.TICK_QOS)
+    node.create_subscription(JointState, "/singularity_monitor/scalars", on_tick, qos.TICK_QOS)
     windows: list[tuple[float, int, int, float]] = []
     skipped: list[tuple[float, int]] = []
 

@@ -102,7 +102,7 @@ def main() -> int:
     from std_msgs.msg import String
 
     from singularity_monitor import resources
-    from singularity_monitor.ros import qos as Q
+    from singularity_monitor.ros import qos
 
     env = dict(os.environ, PYTHONPATH=str(REPO))
     mon_env = dict(env)
@@ -122,9 +122,9 @@ def main() -> int:
     pr2 = ["l_shoulder_pan_joint", "l_shoulder_lift_joint", "l_upper_arm_roll_joint",
            "l_elbow_flex_joint", "l_forearm_roll_joint", "l_wrist_flex_joint",
            "l_wrist_roll_joint"]
-    latched = node.create_publisher(String, "robot_description", Q.ROBOT_DESCRIPTION_QOS)
+    latched = node.create_publisher(String, "robot_description", qos.ROBOT_DESCRIPTION_QOS)
     latched.publish(String(data=resources.pr2_urdf().read_text()))
-    js = node.create_publisher(JointState, "joint_states", Q.TICK_QOS)
+    js = node.create_publisher(JointState, "joint_states", qos.TICK_QOS)
     ticked: set[int] = set()
     lock = threading.Lock()
 
@@ -134,7 +134,7 @@ def main() -> int:
                 ticked.add(msg.header.stamp.nanosec)
 
     node.create_subscription(JointState, "/singularity_monitor/geometry_margins", on_tick,
-                             Q.TICK_QOS)
+                             qos.TICK_QOS)
     diags: list[tuple[float, int, str]] = []
     counts = {"lost": 0, "lag_max_s": 0.0, "no_chain_joint": 0, "rejected": 0, "undecodable": 0}
 

@@ -22,13 +22,13 @@ EXCHANGE = r'''
 import time
 import rclpy
 from sensor_msgs.msg import JointState
-from singularity_monitor.ros import qos as Q
+from singularity_monitor.ros import qos
 ctx = rclpy.Context(); rclpy.init(context=ctx)
 node = rclpy.create_node("profile_check", context=ctx)
 got = []
 node.create_subscription(JointState, "profile_check_js", lambda m: got.append(len(m.name)),
-                         Q.JOINT_STATES_QOS)
-pub = node.create_publisher(JointState, "profile_check_js", Q.TICK_QOS)
+                         qos.JOINT_STATES_QOS)
+pub = node.create_publisher(JointState, "profile_check_js", qos.TICK_QOS)
 end = time.monotonic() + 20
 while not pub.get_subscription_count() and time.monotonic() < end:
     time.sleep(0.05)

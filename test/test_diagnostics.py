@@ -14,7 +14,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from singularity_monitor import resources
 from singularity_monitor.core.margins import MarginModel, MarginSettings
-from singularity_monitor.live import diagnostics as D
+from singularity_monitor.live import diagnostics
 from singularity_monitor.live.monitor_state import MonitorConfig, MonitorState
 
 BASE, TIP = "torso_lift_link", "l_gripper_tool_frame"
@@ -43,15 +43,15 @@ def by_name(statuses):
 
 
 def test_levels_match_diagnostic_status_constants():
-    assert bytes([D.OK]) == DiagnosticStatus.OK
-    assert bytes([D.WARN]) == DiagnosticStatus.WARN
-    assert bytes([D.ERROR]) == DiagnosticStatus.ERROR
-    assert bytes([D.STALE]) == DiagnosticStatus.STALE
+    assert bytes([diagnostics.OK]) == DiagnosticStatus.OK
+    assert bytes([diagnostics.WARN]) == DiagnosticStatus.WARN
+    assert bytes([diagnostics.ERROR]) == DiagnosticStatus.ERROR
+    assert bytes([diagnostics.STALE]) == DiagnosticStatus.STALE
 
 
 @pytest.mark.parametrize("x", [0.1, 1 / 3, 5.095651522575327e-05, 0.0, math.inf, 1e300])
 def test_fmt_round_trips(x):
-    assert float(D.fmt(x)) == x
+    assert float(diagnostics.fmt(x)) == x
 
 
 def test_tick_equals_core_and_statuses_carry_it(state, pr2_chain):
@@ -65,7 +65,7 @@ def test_tick_equals_core_and_statuses_carry_it(state, pr2_chain):
                        "inputs"}
     assert all(s.hardware_id == "pr2_left_arm" for s in st.values())
     lam = st["lambda_min"]
-    assert lam.level == D.OK
+    assert lam.level == diagnostics.OK
     assert float(lam.value("lambda_min")) == ref.lambda_min
     assert float(lam.value("window_min")) == ref.lambda_min
     assert lam.value("ticks") == "1" and float(lam.value("lambda_0")) == 0.01
@@ -78,7 +78,7 @@ def test_tick_equals_core_and_statuses_carry_it(state, pr2_chain):
         assert float(gm[f"{after}/{axis}"]) == ref.virtual_margin[k]
         assert float(gm[f"dlambda/{after}/{axis}"]) == ref.virtual_dlambda[k]
     assert gm["l_wrist_roll_joint/tx"] == "inf"  # tool frame: unbounded (spatial J)
-    assert st["inputs"].level == D.OK
+    assert st["inputs"].level == diagnostics.OK
 
 
 def test_reordered_partial_and_extra_joints_merge(state, pr2_chain):
@@ -90,8 +90,8 @@ def test_reordered_partial_and_extra_joints_merge(state, pr2_chain):
     assert state.rejected is None
     assert sorted(state.missing_joints) == sorted(n[k] for k in order[4:])
     st = by_name(state.take_statuses(now=0.1))
-    assert st["inputs"].level == D.WARN and "lack joint" in st["inputs"].message
-    assert st["lambda_min"].level == D.STALE  # no tick in the window
+    assert st["inputs"].level == diagnostics.WARN and "lack joint" in st["inputs"].message
+    assert st["lambda_min"].level == diagnostics.STALE  # no tick in the window
     m = state.on_joint_state([n[k] for k in order[4:]], [Q_OK[k] for k in order[4:]], now=0.2)
     assert m is not None
     assert m.lambda_min == MarginModel(pr2_chain).evaluate(Q_OK).lambda_min
@@ -120,10 +120,10 @@ def test_bad_messages_are_rejected_whole_with_a_reason(state, msg, reason):
     assert reason in state.rejected
     np.testing.assert_array_equal(state.positions, Q_OK)  # nothing merged
     st = by_name(state.take_statuses(now=0.2))
-    assert st["inputs"].level == D.WARN and reason in st["inputs"].message
+    assert st["inputs"].level == diagnostics.WARN and reason in st["inputs"].message
     # recovery: the next good message ticks, the next window is OK again
     assert state.on_joint_state(n, Q_OK, now=0.3) is not None
-    assert by_name(state.take_statuses(now=0.4))["inputs"].level == D.OK
+    assert by_name(state.take_statuses(now=0.4))["inputs"].level == diagnostics.OK
 
 
 def test_dip_inside_window_is_kept(state, pr2_chain):
@@ -132,12 +132,12 @@ def test_dip_inside_window_is_kept(state, pr2_chain):
     for q in (Q_OK, Q_SING, Q_OK):
         state.on_joint_state(n, q, now=0.0)
     lam = by_name(state.take_statuses(now=0.1))["lambda_min"]
-    assert lam.level == D.ERROR
+    assert lam.level == diagnostics.ERROR
     assert float(lam.value("window_min")) == ref.evaluate(Q_SING).lambda_min
     assert float(lam.value("lambda_min")) == ref.evaluate(Q_OK).lambda_min
     assert lam.value("ticks") == "3"
     state.on_joint_state(n, Q_OK, now=0.2)
-    assert by_name(state.take_statuses(now=0.3))["lambda_min"].level == D.OK
+    assert by_name(state.take_statuses(now=0.3))["lambda_min"].level == diagnostics.OK
 
 
 def test_margin_below_uncertainty_warns(state, pr2_chain):
@@ -149,13 +149,13 @@ def test_margin_below_uncertainty_warns(state, pr2_chain):
                                                      rotation_uncertainty=0.0)) is None
     state.on_joint_state(names(state), Q_OK, now=0.0)
     st = by_name(state.take_statuses(now=0.1))
-    assert st["joint margins"].level == D.WARN
+    assert st["joint margins"].level == diagnostics.WARN
     assert "first-order margin(s) fell below" in st["joint margins"].message
     assert ref.bottleneck_joint().key in st["joint margins"].message
     translation_min = min(v for (a, x), v in zip(ref.virtual_names, ref.virtual_margin)
                           if x.startswith("t"))
     if translation_min < vmin * 0.99:
-        assert st["geometry margins"].level == D.WARN
+        assert st["geometry margins"].level == diagnostics.WARN
 
 
 def test_first_order_above_but_not_certified_warns(state):
@@ -174,7 +174,7 @@ def test_first_order_above_but_not_certified_warns(state):
         joint_uncertainties=[between if i == k else 0.0 for i in range(nj)])) is None
     state.on_joint_state(names(state), Q_OK, now=0.1)
     st = by_name(state.take_statuses(now=0.2))["joint margins"]
-    assert st.level == D.WARN and "not certified" in st.message
+    assert st.level == diagnostics.WARN and "not certified" in st.message
     assert state.model.elements[k].key in st.message
     covered = 0.99 * float(cert.min())
     assert covered > 0
@@ -182,7 +182,7 @@ def test_first_order_above_but_not_certified_warns(state):
                                                      joint_uncertainty=covered)) is None
     state.on_joint_state(names(state), Q_OK, now=0.3)
     st = by_name(state.take_statuses(now=0.4))["joint margins"]
-    assert st.level == D.OK and st.message.startswith("certified for the stated")
+    assert st.level == diagnostics.OK and st.message.startswith("certified for the stated")
     assert float(st.value(f"certified/{state.model.elements[k].key}")) == cert[k]
 
 
@@ -203,7 +203,7 @@ def test_box_certified_for_small_errors(urdf_text):
     assert s.set_robot_description(urdf_text) is None
     m = s.on_joint_state(names(s), Q_OK, now=0.0)
     box = by_name(s.take_statuses(now=0.1))["uncertainty box"]
-    assert box.level == D.OK and box.message.startswith("certified")
+    assert box.level == diagnostics.OK and box.message.startswith("certified")
     assert box.value("outcome") == "certified"
     assert float(box.value("certified_scale")) == float(m["certified_scale"]) >= 1.0
     s.close()
@@ -224,7 +224,7 @@ def test_box_unsafe_with_witness_rechecked(urdf_text):
         slow = _wait_slow(s)
         assert slow.error is None and slow.witness is not None
         box = by_name(s.take_statuses(now=0.1))["uncertainty box"]
-        assert box.level == D.ERROR and box.value("outcome") == "unsafe"
+        assert box.level == diagnostics.ERROR and box.value("outcome") == "unsafe"
         w = slow.witness
         assert np.all(np.abs(w.joints) <= 0.6 * (1 + 1e-12))
         assert np.all(w.virtual_joints == 0)  # no geometry error stated
@@ -233,7 +233,8 @@ def test_box_unsafe_with_witness_rechecked(urdf_text):
                                    w.virtual_joints[None])[0])
         assert lam < 0.01
         assert float(box.value("witness_lambda_min")) == pytest.approx(lam, abs=1e-12)
-        assert by_name(s.take_statuses(now=0.2))["uncertainty box"].level == D.STALE  # no tick
+        # no tick yet
+        assert by_name(s.take_statuses(now=0.2))["uncertainty box"].level == diagnostics.STALE
     finally:
         s.close()
 
@@ -252,12 +253,12 @@ def test_a_witness_of_the_previous_window_makes_no_window_unsafe(urdf_text):
         m = s.on_joint_state(names(s), near, now=0.0)
         assert int(m["box_outcome"]) == 1
         assert _wait_slow(s).witness is not None
-        assert by_name(s.take_statuses(now=0.1))["uncertainty box"].level == D.ERROR
+        assert by_name(s.take_statuses(now=0.1))["uncertainty box"].level == diagnostics.ERROR
         s.slow.stop()  # no newer result: the one at hand is of the previous window
         m = s.on_joint_state(names(s), Q_OK, now=0.15)
         assert int(m["box_outcome"]) == 0 and s.slow.result().witness is not None
         box = by_name(s.take_statuses(now=0.2))["uncertainty box"]
-        assert box.level == D.OK and box.value("outcome") == "certified", box.message
+        assert box.level == diagnostics.OK and box.value("outcome") == "certified", box.message
         assert "witness_lambda_min" not in box.as_dict()
     finally:
         s.close()
@@ -283,11 +284,13 @@ def test_exact_keys_come_from_the_slow_thread(urdf_text):
 
 
 def test_stale_after_timeout(state):
-    assert by_name(state.take_statuses(now=1.5))["inputs"].level == D.STALE  # never ticked
+    # never ticked
+    assert by_name(state.take_statuses(now=1.5))["inputs"].level == diagnostics.STALE
     state.on_joint_state(names(state), Q_OK, now=2.0)
-    assert by_name(state.take_statuses(now=2.5))["inputs"].level == D.OK
+    assert by_name(state.take_statuses(now=2.5))["inputs"].level == diagnostics.OK
     st = by_name(state.take_statuses(now=3.2))
-    assert st["inputs"].level == D.STALE and "no complete joint_states" in st["inputs"].message
+    assert st["inputs"].level == diagnostics.STALE
+    assert "no complete joint_states" in st["inputs"].message
 
 
 def test_bad_urdf_keeps_last_model_and_recovers(state, urdf_text, pr2_chain):
@@ -304,19 +307,20 @@ def test_bad_urdf_keeps_last_model_and_recovers(state, urdf_text, pr2_chain):
         m = state.on_joint_state(n, Q_OK, now=0.0)
         assert m.lambda_min == MarginModel(pr2_chain).evaluate(Q_OK).lambda_min
         inputs = by_name(state.take_statuses(now=0.1))["inputs"]
-        assert inputs.level == D.ERROR and why in inputs.message
+        assert inputs.level == diagnostics.ERROR and why in inputs.message
     assert state.set_robot_description(urdf_text) is None
     assert state.model is not model  # rebuilt, positions kept by name
     assert state.on_joint_state(n[:1], Q_OK[:1], now=0.2) is not None
-    assert by_name(state.take_statuses(now=0.3))["inputs"].level == D.OK
+    assert by_name(state.take_statuses(now=0.3))["inputs"].level == diagnostics.OK
 
 
 def test_no_model_yet(urdf_text):
     s = MonitorState(MonitorConfig(base_link=BASE, tip_link=TIP))
     assert s.on_joint_state(["a"], [0.0], now=0.0) is None
     st = by_name(s.take_statuses(now=0.1))
-    assert st["inputs"].level == D.ERROR and "no robot_description" in st["inputs"].message
-    assert st["lambda_min"].level == D.STALE
+    assert st["inputs"].level == diagnostics.ERROR
+    assert "no robot_description" in st["inputs"].message
+    assert st["lambda_min"].level == diagnostics.STALE
     # the documented keys are there before any model, so a dashboard needs no special case
     keys = dict(st["lambda_min"].values)
     assert keys["ticks"] == "0" and float(keys["lambda_0"]) == 0.01
@@ -330,13 +334,13 @@ def test_fewer_joints_than_rows_is_a_chain_error(urdf_text):
                           "l_upper_arm_roll_joint"], [0.1, 0.2, 0.3], now=0.0)
     assert m.lambda_min < m.lambda_0
     st = by_name(s.take_statuses(now=0.1))
-    assert st["inputs"].level == D.ERROR and "rank-deficient" in st["inputs"].message
-    assert st["lambda_min"].level == D.ERROR
+    assert st["inputs"].level == diagnostics.ERROR and "rank-deficient" in st["inputs"].message
+    assert st["lambda_min"].level == diagnostics.ERROR
     # rows=translation fixes it (3 joints, 3 rows)
     assert s.set_config(s.config.with_values(rows="translation",
                                              reference="end_effector")) is None
     s.on_joint_state(["l_shoulder_pan_joint"], [0.1], now=0.2)
-    assert by_name(s.take_statuses(now=0.3))["inputs"].level == D.OK
+    assert by_name(s.take_statuses(now=0.3))["inputs"].level == diagnostics.OK
 
 
 @pytest.mark.parametrize("change, reason", [

@@ -23,7 +23,7 @@ from robots import (
     random_configurations,
 )
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 
 REFS = ("spatial", "end_effector")
 ROWS = ("full", "translation", "rotation")
@@ -57,12 +57,12 @@ def configs(chain, count: int = 3, seed: int = 7) -> np.ndarray:
 def test_forward_kinematics_and_jacobian_match_pinocchio(name):
     chain, pa = setup(name)
     for q in configs(chain):
-        _, _, tip = K.forward(chain, q)
+        _, _, tip = kinematics.forward(chain, q)
         np.testing.assert_allclose(tip, pa.tip_pose(q), atol=1e-12)
         for ref in REFS:
             full = pa.jacobian(q, ref)
             for rows in ROWS:
-                np.testing.assert_allclose(K.jacobian(chain, q, ref, rows),
+                np.testing.assert_allclose(kinematics.jacobian(chain, q, ref, rows),
                                            full[ROW_INDICES[rows]], atol=1e-12)
 
 
@@ -76,10 +76,11 @@ def test_jacobian_derivative_matches_pinocchio_hessian_and_fd(name, ref):
         for j in range(chain.n):
             e = np.zeros(chain.n)
             e[j] = H
-            fd[j] = (K.jacobian(chain, q + e, ref) - K.jacobian(chain, q - e, ref)) / (2 * H)
+            fd[j] = (kinematics.jacobian(chain, q + e, ref)
+                     - kinematics.jacobian(chain, q - e, ref)) / (2 * H)
         np.testing.assert_allclose(hess, fd, atol=TOL)  # the two independent sides agree
         for rows in ROWS:
-            ours = K.jacobian_derivative(chain, q, ref, rows)
+            ours = kinematics.jacobian_derivative(chain, q, ref, rows)
             r = ROW_INDICES[rows]
             np.testing.assert_allclose(ours, hess[:, r], atol=1e-12)
             np.testing.assert_allclose(ours, fd[:, r], atol=TOL)
@@ -100,14 +101,14 @@ def test_virtual_jacobian_derivative_matches_augmented_chain(name, ref):
             for k in range(6):
                 e = np.zeros(aug.n)
                 e[index + k] = H
-                fd[k] = (K.jacobian(aug, q_aug + e, ref)
-                         - K.jacobian(aug, q_aug - e, ref)) / (2 * H)
+                fd[k] = (kinematics.jacobian(aug, q_aug + e, ref)
+                         - kinematics.jacobian(aug, q_aug - e, ref)) / (2 * H)
             pa, _ = virtual_pin(name, location)
             real_cols = [c for c in range(aug.n) if not index <= c < index + 6]
             pin_d = pa.jacobian_derivative(q_aug, ref)[index:index + 6][:, :, real_cols]
             np.testing.assert_allclose(pin_d, fd, atol=TOL, err_msg=location)
             for rows in ROWS:
-                ours = K.virtual_jacobian_derivative(chain, q, index, ref, rows)
+                ours = kinematics.virtual_jacobian_derivative(chain, q, index, ref, rows)
                 r = ROW_INDICES[rows]
                 np.testing.assert_allclose(ours, pin_d[:, r], atol=1e-12, err_msg=location)
                 np.testing.assert_allclose(ours, fd[:, r], atol=TOL, err_msg=location)
@@ -120,7 +121,7 @@ def test_augmented_chain_at_alpha_zero_is_the_chain():
         index = chain.location_index(location)
         aug = chain.with_uncertainty_chain(location)
         q_aug = np.concatenate([q[:index], np.zeros(6), q[index:]])
-        np.testing.assert_allclose(K.jacobian(aug, q_aug), pa.jacobian(q), atol=1e-12)
+        np.testing.assert_allclose(kinematics.jacobian(aug, q_aug), pa.jacobian(q), atol=1e-12)
 
 
 def _printed_bracket(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -149,35 +150,36 @@ def test_printed_lie_bracket_disagrees_with_fd_and_corrected_one_agrees():
 
     chain, _ = setup("pr2")
     for q in configs(chain, 2):
-        jac = K.jacobian(chain, q)
+        jac = kinematics.jacobian(chain, q)
         fd = np.empty((chain.n, 6, chain.n))
         for j in range(chain.n):
             e = np.zeros(chain.n)
             e[j] = H
-            fd[j] = (K.jacobian(chain, q + e) - K.jacobian(chain, q - e)) / (2 * H)
+            fd[j] = (kinematics.jacobian(chain, q + e)
+                     - kinematics.jacobian(chain, q - e)) / (2 * H)
         assert np.abs(_dj_from(_printed_bracket, jac) - fd).max() > 1e-2
         np.testing.assert_allclose(_dj_from(_correct_bracket, jac), fd, atol=TOL)
         np.testing.assert_allclose(_dj_from(bracket, jac), fd, atol=TOL)
-        np.testing.assert_allclose(K.jacobian_derivative(chain, q), fd, atol=TOL)
+        np.testing.assert_allclose(kinematics.jacobian_derivative(chain, q), fd, atol=TOL)
 
 
 def test_spatial_jacobian_does_not_depend_on_the_last_joint():
     """No column of J = [xi_1, xi'_2, ..., xi'_n] depends on theta_n (why lambda'_n = 0)."""
     chain, _ = setup("pr2")
     q = configs(chain, 1)[0]
-    d = K.jacobian_derivative(chain, q)
+    d = kinematics.jacobian_derivative(chain, q)
     assert np.all(d[-1] == 0.0)
 
 
 def test_product_of_exponentials_with_the_chain_twists(pr2_chain, rng):
     """Eq. 2 written out with lie.exp_twist on the chain's twists at theta = 0 gives the same
     tip pose and child-link frames as the compiled kernel, and eq. 3 its columns."""
-    from singularity_monitor.core import kinematics as K
+    from singularity_monitor.core import kinematics
     from singularity_monitor.core.lie import adjoint, exp_twist
 
     for _ in range(5):
         q = rng.uniform(-1.0, 1.0, pr2_chain.n)
-        jac, frames, tip = K.forward(pr2_chain, q)
+        jac, frames, tip = kinematics.forward(pr2_chain, q)
         g = np.eye(4)
         for i, (xi, theta) in enumerate(zip(pr2_chain.twists, q)):
             assert np.allclose(jac[:, i], adjoint(g) @ xi, atol=1e-12)  # xi'_i = Ad_g xi_i

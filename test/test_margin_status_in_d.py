@@ -13,7 +13,7 @@ import pytest
 
 from singularity_monitor import resources
 from singularity_monitor.core.margins import MarginModel
-from singularity_monitor.live import diagnostics as D
+from singularity_monitor.live import diagnostics
 from singularity_monitor.live.monitor_state import MonitorConfig, MonitorState
 
 BASE, TIP = "torso_lift_link", "l_gripper_tool_frame"
@@ -28,7 +28,7 @@ def state() -> MonitorState:
     return s
 
 
-def _statuses(state: MonitorState, **uncertainty) -> dict[str, D.Status]:
+def _statuses(state: MonitorState, **uncertainty) -> dict[str, diagnostics.Status]:
     assert state.set_config(state.config.with_values(**uncertainty)) is None
     names = list(state.model.chain.names)
     for k, q in enumerate((Q_OK, Q_SING)):
@@ -56,7 +56,7 @@ def test_first_order_worst_inside_d_is_the_one_closest_to_d_outside(state, pr2_c
                    rotation_uncertainty=0.0)["joint margins"]
     name, movable = _expected(pr2_chain, "margin", slice(0, 7))
     assert state.model.elements[0].key != name  # the old rule's pick (the first) differs
-    assert st.level == D.WARN
+    assert st.level == diagnostics.WARN
     assert st.message.startswith(f"{movable} first-order margin(s) fell below"), st.message
     assert f"worst {name}: 0 inside the singular region" in st.message, st.message
 
@@ -65,6 +65,6 @@ def test_geometry_worst_inside_d_is_the_one_closest_to_d_outside(state, pr2_chai
     st = _statuses(state, joint_uncertainty=0.0, translation_uncertainty=1e-4,
                    rotation_uncertainty=1e-4)["geometry margins"]
     name, movable = _expected(pr2_chain, "margin", slice(7, None))
-    assert st.level == D.WARN
+    assert st.level == diagnostics.WARN
     assert st.message.startswith(f"{movable} first-order margin(s) fell below"), st.message
     assert f"worst {name}: 0 inside the singular region" in st.message, st.message

@@ -21,7 +21,7 @@ from std_msgs.msg import Float64, String
 from singularity_monitor import resources
 from singularity_monitor.core.margins import MarginModel, MarginSettings
 from singularity_monitor.core.urdf import parse_urdf
-from singularity_monitor.ros import qos as U
+from singularity_monitor.ros import qos
 from singularity_monitor.ros.monitor import MonitorNode
 
 pytestmark = pytest.mark.ros
@@ -66,7 +66,7 @@ class Harness:
         self.js_be = node.create_publisher(
             JointState, "joint_states", QoSProfile(depth=100,
                                                    reliability=ReliabilityPolicy.BEST_EFFORT))
-        self.urdf = node.create_publisher(String, "robot_description", U.ROBOT_DESCRIPTION_QOS)
+        self.urdf = node.create_publisher(String, "robot_description", qos.ROBOT_DESCRIPTION_QOS)
         self.ex = SingleThreadedExecutor(context=ctx)
         self.ex.add_node(self.mon)
         self.ex.add_node(node)

@@ -24,7 +24,7 @@ from std_msgs.msg import String
 from singularity_monitor import resources
 from singularity_monitor.core.margins import MarginModel
 from singularity_monitor.core.urdf import parse_urdf
-from singularity_monitor.ros import qos as U
+from singularity_monitor.ros import qos
 
 pytestmark = pytest.mark.ros
 
@@ -54,7 +54,7 @@ def test_params_file_process_over_dds_and_sigint(ros_context):
     try:
         diags: list[DiagnosticArray] = []
         node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 50)
-        latched = node.create_publisher(String, "robot_description", U.ROBOT_DESCRIPTION_QOS)
+        latched = node.create_publisher(String, "robot_description", qos.ROBOT_DESCRIPTION_QOS)
         latched.publish(String(data=urdf))
         js = node.create_publisher(JointState, "joint_states", 10)
         margins: list[JointState] = []

@@ -29,7 +29,7 @@ from std_msgs.msg import String
 
 from singularity_monitor import resources
 from singularity_monitor.core.urdf import load_urdf
-from singularity_monitor.ros import qos as U
+from singularity_monitor.ros import qos
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -59,11 +59,11 @@ def test_newest_pose_within_a_second_on_a_starved_cpu(ros_context):
                        for s in arr.status if s.name == "singularity_monitor: inputs")
 
     node.create_subscription(JointState, "/singularity_monitor/scalars", on_scalars,
-                             U.TICK_QOS)
+                             qos.TICK_QOS)
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
-    urdf = node.create_publisher(String, "robot_description", U.ROBOT_DESCRIPTION_QOS)
+    urdf = node.create_publisher(String, "robot_description", qos.ROBOT_DESCRIPTION_QOS)
     urdf.publish(String(data=resources.pr2_urdf().read_text()))
-    js = node.create_publisher(JointState, "joint_states", U.TICK_QOS)
+    js = node.create_publisher(JointState, "joint_states", qos.TICK_QOS)
     stop = threading.Event()
 
     def spin() -> None:

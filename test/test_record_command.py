@@ -34,17 +34,17 @@ def test_record_until_a_signal_keeps_every_message(ros_context, tmp_path, sig):
     from mcap.reader import make_reader
     from rosbags.rosbag2 import Reader
 
-    from singularity_monitor.ros import qos as Q
+    from singularity_monitor.ros import qos
 
     out = tmp_path / "bag"
     proc = _start("-o", str(out))
     node = rclpy.create_node("record_test", context=ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(node)
-    latched = node.create_publisher(String, "robot_description", Q.ROBOT_DESCRIPTION_QOS)
+    latched = node.create_publisher(String, "robot_description", qos.ROBOT_DESCRIPTION_QOS)
     latched.publish(String(data=resources.pr2_urdf().read_text()))
     js = node.create_publisher(JointState, "joint_states", 1000)  # keeps all 300 until acked
-    cfg = node.create_publisher(String, "/singularity_monitor/config", Q.ROBOT_DESCRIPTION_QOS)
+    cfg = node.create_publisher(String, "/singularity_monitor/config", qos.ROBOT_DESCRIPTION_QOS)
     cfg.publish(String(data='{"singularity_monitor": 1}'))
     try:
         end = time.monotonic() + 60

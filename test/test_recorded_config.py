@@ -31,7 +31,7 @@ SETTINGS = {"reference": "end_effector", "lambda_0": 0.005, "length_scale": 0.6,
 
 def _record_ur5(ctx, out):
     from singularity_monitor.data.bag import BagWriter
-    from singularity_monitor.ros import qos as Q
+    from singularity_monitor.ros import qos
     from singularity_monitor.ros.monitor import MonitorNode
     from singularity_monitor.ros.recorder import Recorder
 
@@ -46,7 +46,7 @@ def _record_ur5(ctx, out):
     ex = SingleThreadedExecutor(context=ctx)
     for n in (mon, node, rec_node):
         ex.add_node(n)
-    urdf = node.create_publisher(String, "robot_description", Q.ROBOT_DESCRIPTION_QOS)
+    urdf = node.create_publisher(String, "robot_description", qos.ROBOT_DESCRIPTION_QOS)
     urdf.publish(String(data=text))
     js = node.create_publisher(JointState, "joint_states", 100)
     topics = ["/joint_states", "/robot_description", "/singularity_monitor/config",

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from robots import GEN_BASE, GEN_TIP, generated_urdf, random_configurations, serial_urdf
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.urdf import MAX_URDF_BYTES, UrdfError, load_urdf, parse_urdf
 
 ARM = serial_urdf([("revolute", "0 0 0.1", "0 0 0", "0 0 1"),
@@ -173,8 +173,10 @@ def test_non_unit_axes_are_normalised():
     unit = load_urdf(generated_urdf(unit_axes=True)).chain(GEN_BASE, GEN_TIP)
     np.testing.assert_allclose(skew.twists, unit.twists, atol=1e-15)
     for q in random_configurations(skew, np.random.default_rng(4), 5):
-        np.testing.assert_allclose(K.forward(skew, q)[2], K.forward(unit, q)[2], atol=1e-14)
-        np.testing.assert_allclose(K.jacobian(skew, q), K.jacobian(unit, q), atol=1e-14)
+        np.testing.assert_allclose(kinematics.forward(skew, q)[2], kinematics.forward(unit, q)[2],
+                                   atol=1e-14)
+        np.testing.assert_allclose(kinematics.jacobian(skew, q), kinematics.jacobian(unit, q),
+                                   atol=1e-14)
 
 
 def test_chain_metadata_of_the_generated_chain():

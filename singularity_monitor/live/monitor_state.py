@@ -31,15 +31,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from singularity_monitor.core import schema as S
+from singularity_monitor.core import schema
 from singularity_monitor.core.margins import MarginModel, Margins, NoteCode
 from singularity_monitor.core.schema import FIELDS
 from singularity_monitor.core.urdf import Robot, parse_urdf
-from singularity_monitor.data import joint_state_cdr as CDR
-from singularity_monitor.data import joint_state_merge as JS
-from singularity_monitor.data import run_config
+from singularity_monitor.data import joint_state_cdr, joint_state_merge, run_config
 from singularity_monitor.errors import ConfigError, SingularityMonitorError, one_line
-from singularity_monitor.live import diagnostics as D
+from singularity_monitor.live import diagnostics
 from singularity_monitor.live.input_health import InputHealth
 from singularity_monitor.live.monitor_config import DEFAULT_NODE_NAME, MonitorConfig
 from singularity_monitor.live.slow_margins import SlowMargins
@@ -157,8 +155,8 @@ class MonitorState:
         self._started = now
         self._last_tick: float | None = None
         self.health = InputHealth()
-        self._name_cache = CDR.NameCache()
-        self._merger: JS.JointStateMerger | None = None
+        self._name_cache = joint_state_cdr.NameCache()
+        self._merger: joint_state_merge.JointStateMerger | None = None
         self._known_by_name: dict[str, float] = {}
         #: exact margins and the box witness of the latest tick, on a thread of their own
         self.slow = SlowMargins(self.config.exact_rate)
@@ -236,7 +234,7 @@ class MonitorState:
 
     def _use(self, model: MarginModel, robot: Robot) -> None:
         # the URDF is outside input: its name reaches every status's hardware_id and the logs
-        self.robot_name = clean(robot.name, D.HARDWARE_ID_MAX)
+        self.robot_name = clean(robot.name, diagnostics.HARDWARE_ID_MAX)
         self.model_error = None
         self._install(model)
 
@@ -248,13 +246,13 @@ class MonitorState:
         names = list(model.chain.names) if model is not None else []
         self._merger = None
         if model is not None:
-            self._merger = JS.JointStateMerger(names, max_lists=NAME_LISTS_MAX)
+            self._merger = joint_state_merge.JointStateMerger(names, max_lists=NAME_LISTS_MAX)
             self._merger.seed(self._known_by_name)
         self.window = _Window(len(model.elements) if model is not None else 0, PRIMARY,
                               model is not None and model.certifier is not None)
         self._window_began = time.monotonic()
         self.health.track_joints(len(names))
-        self._name_cache = CDR.NameCache(names)
+        self._name_cache = joint_state_cdr.NameCache(names)
         self.latest = None
         self._update_uncertainty()
 
@@ -407,14 +405,14 @@ class MonitorState:
         """(names, positions) of one message, or None (counted: another publisher's joints,
         refused, undecodable)."""
         try:
-            _stamp, names, positions = CDR.decode_joint_state(raw, self._name_cache)
-        except CDR.NoWantedName:  # another publisher's joints: skipped without parsing
+            _stamp, names, positions = joint_state_cdr.decode_joint_state(raw, self._name_cache)
+        except joint_state_cdr.NoWantedName:  # another publisher's joints: skipped unparsed
             self.health.no_chain_joint += 1
             return None
-        except CDR.TooManyNames as exc:  # refused in O(1), before a name is read
+        except joint_state_cdr.TooManyNames as exc:  # refused in O(1), before a name is read
             self._reject(str(exc))
             return None
-        except CDR.DECODE_ERRORS as exc:
+        except joint_state_cdr.DECODE_ERRORS as exc:
             try:
                 if fallback is None or len(raw) < 4 or raw[1] == 1:
                     raise exc
@@ -425,7 +423,7 @@ class MonitorState:
                              f"{one_line(why)}")
                 return None
         if len(self._name_cache) > NAME_LISTS_MAX:  # bounded whatever the publishers send
-            self._name_cache = CDR.NameCache(self._name_cache.wanted_names)
+            self._name_cache = joint_state_cdr.NameCache(self._name_cache.wanted_names)
         return names, positions
 
     def on_joint_state(self, names: Sequence[str], positions: Positions, now: float, *,
@@ -455,11 +453,12 @@ class MonitorState:
         merger = self._merger
         if merger is None:
             return False
-        if len(names) > CDR.MAX_NAMES:
-            self._reject(f"{len(names)} joint names, over the limit of {CDR.MAX_NAMES}")
+        if len(names) > joint_state_cdr.MAX_NAMES:
+            self._reject(f"{len(names)} joint names, over the limit of "
+                         f"{joint_state_cdr.MAX_NAMES}")
             return False
         status, reason = merger.merge_one(names, positions)
-        if status != JS.TICK:
+        if status != joint_state_merge.TICK:
             if reason is not None:
                 self._reject(reason)
             return False
@@ -510,48 +509,50 @@ class MonitorState:
         return now - ref > self.config.stale_timeout
 
     # -- diagnostics -------------------------------------------------------------------------
-    def take_statuses(self, now: float) -> list[D.Status]:
+    def take_statuses(self, now: float) -> list[diagnostics.Status]:
         """The five statuses of the window since the previous call; starts a new window."""
         hw, node, w, m, model = self.robot_name, self.node_name, self.window, self.latest, \
             self.model
         statuses = []
         if model is not None:
             lam = m.lambda_min if m is not None else None
-            statuses.append(D.lambda_min_status(node, hw, lam, self.config.lambda_0,
-                                                w.lambda_min, w.ticks, w.singular_ticks,
-                                                tick_values=_tick_values(model, m),
-                                                late_s=self.latest_lag, skipped=w.skipped,
-                                                late_warning=self.config.input_lag_warning))
+            statuses.append(diagnostics.lambda_min_status(node, hw, lam, self.config.lambda_0,
+                                                          w.lambda_min, w.ticks, w.singular_ticks,
+                                                          tick_values=_tick_values(model, m),
+                                                          late_s=self.latest_lag, skipped=w.skipped,
+                                                          late_warning=self.config.input_lag_warning))
             slow = self.slow.result()
             if slow is not None and slow.model is not model:
                 slow = None  # computed for a model that has been replaced
             fields = list(model.element_fields)
             latest = None if m is None else {f.name: m[f.name] for f in fields}
             if slow is not None and slow.exact is not None and latest is not None:
-                fields.append(S.field("exact"))  # the slow thread's latest exact margins
+                fields.append(schema.field("exact"))  # the slow thread's latest exact margins
                 latest["exact"] = slow.exact
             nj = model.n_joints
             certified = w.certified_min if w.certified else None
-            for task, part in ((D.JOINT_MARGINS, slice(0, nj)),
-                               (D.GEOMETRY_MARGINS, slice(nj, None))):
-                statuses.append(D.margins_status(
+            for task, part in ((diagnostics.JOINT_MARGINS, slice(0, nj)),
+                               (diagnostics.GEOMETRY_MARGINS, slice(nj, None))):
+                statuses.append(diagnostics.margins_status(
                     node, task, hw, model.elements[part], fields,
                     None if latest is None else {k: v[part] for k, v in latest.items()},
                     w.minimum[part], w.minimum_outside[part], self.uncertainty[part], w.ticks,
                     certified_min=None if certified is None else certified[part]))
             if w.certified:
-                statuses.append(D.box_status(
+                statuses.append(diagnostics.box_status(
                     node, hw, model, latest=None if m is None else float(m["certified_scale"]),
                     window_min=w.scale_min, worst=w.outcome_worst, ticks=w.ticks, slow=slow,
                     now=now, window_began=self._window_began))
         else:
             # The documented lambda_min keys are always there, so dashboards need no special case.
-            keys = (("lambda_min", ""), ("lambda_0", D.fmt(self.config.lambda_0)),
+            keys = (("lambda_min", ""), ("lambda_0", diagnostics.fmt(self.config.lambda_0)),
                     ("window_min", ""), ("ticks", "0"))
-            for task in (D.LAMBDA_MIN, D.JOINT_MARGINS, D.GEOMETRY_MARGINS, D.UNCERTAINTY_BOX):
-                statuses.append(D.Status(D.STALE, D.status_name(node, task),
-                                         "no valid model yet (see inputs)", hw,
-                                         keys if task == D.LAMBDA_MIN else ()))
+            for task in (diagnostics.LAMBDA_MIN, diagnostics.JOINT_MARGINS,
+                         diagnostics.GEOMETRY_MARGINS, diagnostics.UNCERTAINTY_BOX):
+                statuses.append(diagnostics.Status(
+                    diagnostics.STALE, diagnostics.status_name(node, task),
+                    "no valid model yet (see inputs)", hw,
+                    keys if task == diagnostics.LAMBDA_MIN else ()))
         stale = self.is_stale(now)
         stale_for = None if self._last_tick is None else now - self._last_tick
         notes = "; ".join(model.notes) if model is not None else ""
@@ -570,14 +571,14 @@ class MonitorState:
                            f"{health.kernel_error}") if model_error is None else model_error
         outside = [] if model is None else health.outside_limits(
             model.chain.names, model.chain.lower, model.chain.upper, self.config.limit_tolerance)
-        status = D.inputs_status(
+        status = diagnostics.inputs_status(
             node, hw, model_error=model_error, model=model_desc, stale=stale,
             stale_for=stale_for, stale_timeout=self.config.stale_timeout, health=health,
             missing=self.missing_joints if health.messages else [], outside_limits=outside,
             lag_warning=self.config.input_lag_warning)
         if notes:
-            status = D.Status(status.level, status.name, status.message, status.hardware_id,
-                              status.values + (("notes", notes),))
+            status = diagnostics.Status(status.level, status.name, status.message,
+                                        status.hardware_id, status.values + (("notes", notes),))
         statuses.append(status)
         w.reset()
         self._window_began = time.monotonic()
@@ -589,7 +590,7 @@ def _tick_values(model: MarginModel, m: Margins | None) -> tuple[tuple[str, str]
     """The latest tick's tick fields that have a status key, other than lambda_min itself."""
     if m is None:
         return ()
-    return tuple((f.status_key, D.fmt(m[f.name])) for f in model.tick_fields
+    return tuple((f.status_key, diagnostics.fmt(m[f.name])) for f in model.tick_fields
                  if f.status_key is not None and f.name != "lambda_min")
 
 
@@ -604,15 +605,15 @@ def warm_up() -> None:
     from singularity_monitor.core.kernels.warm_up import warm_up as warm_up_certified
     from singularity_monitor.core.kinematics import warm_up as warm_up_kinematics
 
-    JS.warm_up()
+    joint_state_merge.warm_up()
     warm_up_kinematics()
     warm_up_certified()
-    cache = CDR.NameCache()
+    cache = joint_state_cdr.NameCache()
     raw = bytes.fromhex("0001000000000000000000000100000000000000010000000200000061000000"
                         "01000000000000000000000000000000000000000000000000")
     try:
-        CDR.decode_joint_state(raw, cache)
-    except CDR.DECODE_ERRORS:
+        joint_state_cdr.decode_joint_state(raw, cache)
+    except joint_state_cdr.DECODE_ERRORS:
         pass
     health = InputHealth()
     health.track_joints(1)

@@ -192,12 +192,11 @@ def _replay_into(bag: Path, out_dir: Path, model_factory: ModelFactory, urdf_giv
     if uncertainty is None:
         uncertainty = stated_uncertainty(run.model)
     if plots:
-        from singularity_monitor.offline import plots as P
+        from singularity_monitor.offline.plots import replay_plots
 
         locs = plot_locations or _default_plot_locations(run.model, summary)
         try:
-            files += P.replay_plots(out_dir, run.model, run.series, locs, uncertainty,
-                                    summary)
+            files += replay_plots(out_dir, run.model, run.series, locs, uncertainty, summary)
         except OSError as exc:
             raise ReplayError(f"cannot write plots to {out_dir}: {exc.strerror or exc}") from None
     from singularity_monitor.offline.report import replay_report

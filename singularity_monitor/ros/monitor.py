@@ -51,7 +51,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 
 from singularity_monitor.core.margins import MarginModel
-from singularity_monitor.data import joint_state_cdr as JS
+from singularity_monitor.data import joint_state_cdr
 from singularity_monitor.errors import ConfigError
 from singularity_monitor.live.diagnostics import Status
 from singularity_monitor.live.input_health import InputLag
@@ -63,9 +63,9 @@ from singularity_monitor.live.monitor_config import (
 from singularity_monitor.live.monitor_state import MonitorState
 from singularity_monitor.live.monitor_state import warm_up as warm_up_monitor
 from singularity_monitor.live.text import clean
-from singularity_monitor.ros import params as P
-from singularity_monitor.ros import qos as Q
+from singularity_monitor.ros import qos
 from singularity_monitor.ros.fast_io import CdrFloat64Out, CdrJointStateOut, DedicatedSubscription
+from singularity_monitor.ros.params import declare, values_of
 from singularity_monitor.ros.topics import (
     CONFIG_TOPIC,
     DIAGNOSTICS_TOPIC,
@@ -97,7 +97,7 @@ class MonitorNode(Node):
                          parameter_overrides=parameter_overrides, **node_kwargs)
         self._log = self.get_logger()
         try:
-            config = P.declare(self, MonitorConfig)
+            config = declare(self, MonitorConfig)
         except ConfigError:
             self.destroy_node()
             raise
@@ -106,15 +106,15 @@ class MonitorNode(Node):
         #: guards self.state between the tick thread and the executor (model swaps, window)
         self._lock = threading.RLock()
 
-        self._pub_lambda = self.create_publisher(Float64, LAMBDA_MIN_TOPIC, Q.TICK_QOS)
-        self._pub_joint = self.create_publisher(JointState, JOINT_MARGINS_TOPIC, Q.TICK_QOS)
-        self._pub_geometry = self.create_publisher(JointState, GEOMETRY_MARGINS_TOPIC, Q.TICK_QOS)
-        self._pub_scalars = self.create_publisher(JointState, SCALARS_TOPIC, Q.TICK_QOS)
-        self._pub_config = self.create_publisher(String, CONFIG_TOPIC, Q.ROBOT_DESCRIPTION_QOS)
+        self._pub_lambda = self.create_publisher(Float64, LAMBDA_MIN_TOPIC, qos.TICK_QOS)
+        self._pub_joint = self.create_publisher(JointState, JOINT_MARGINS_TOPIC, qos.TICK_QOS)
+        self._pub_geometry = self.create_publisher(JointState, GEOMETRY_MARGINS_TOPIC, qos.TICK_QOS)
+        self._pub_scalars = self.create_publisher(JointState, SCALARS_TOPIC, qos.TICK_QOS)
+        self._pub_config = self.create_publisher(String, CONFIG_TOPIC, qos.ROBOT_DESCRIPTION_QOS)
         self._config_sent: str | None = None
         self.configs_published = 0
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
-                                               Q.DIAGNOSTICS_QOS)
+                                               qos.DIAGNOSTICS_QOS)
         self._lambda_out = CdrFloat64Out()
         self._input_lag = InputLag()
         # Compile (or load from numba's cache) the merge and margins kernels now: on a fresh
@@ -137,7 +137,7 @@ class MonitorNode(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
         # not self.create_subscription: the executor must not wait on / take from it as well
         self._js: DedicatedSubscription | None = DedicatedSubscription(
-            self, JointState, JOINT_STATES_TOPIC, Q.JOINT_STATES_QOS, self._on_batch,
+            self, JointState, JOINT_STATES_TOPIC, qos.JOINT_STATES_QOS, self._on_batch,
             self._on_tick_error, name=f"{self.get_name()}_joint_states", on_lost=self._on_lost,
             period=config.tick_period)
         self._js.start()
@@ -165,7 +165,7 @@ class MonitorNode(Node):
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Refuse a bad change with a reason: the new model is built here (outside the tick
         lock), and only swapped in after."""
-        values = P.values_of(self, MonitorConfig)
+        values = values_of(self, MonitorConfig)
         values.update({p.name: p.value for p in params if p.name in values})
         changed = {p.name for p in params}
         prepared = model = None
@@ -222,7 +222,7 @@ class MonitorNode(Node):
         if self._urdf_sub is None:
             self._urdf_sub = self.create_subscription(String, ROBOT_DESCRIPTION_TOPIC,
                                                       self._on_robot_description,
-                                                      Q.ROBOT_DESCRIPTION_QOS)
+                                                      qos.ROBOT_DESCRIPTION_QOS)
 
     def _unsubscribe_urdf(self) -> None:
         if self._urdf_sub is not None:
@@ -315,7 +315,8 @@ class MonitorNode(Node):
     def _serialise(self, raw: bytes, m) -> tuple[bytes, bytes, bytes, bytes]:
         """The four per-tick messages of one tick, stamped with its joint_states stamp."""
         self._lambda_out.set(m[self._scalar])
-        sec, nanosec = JS.read_stamp(raw) if raw[:2] == b"\x00\x01" else _rclpy_stamp(raw)
+        sec, nanosec = (joint_state_cdr.read_stamp(raw) if raw[:2] == b"\x00\x01"
+                        else _rclpy_stamp(raw))
         jm, gm, sm = self._joint_out, self._geom_out, self._scalars_out
         jm.set_stamp(sec, nanosec)
         gm.set_stamp(sec, nanosec)

@@ -40,7 +40,7 @@ from collections.abc import Iterable
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from singularity_monitor.data import loss as L
+from singularity_monitor.data import loss
 from singularity_monitor.data.bag import BagError, BagWriter
 from singularity_monitor.ros.messages import message_class
 from singularity_monitor.ros.qos import qos_to_dict
@@ -82,8 +82,8 @@ class Recorder:
         self._types: dict[str, str] = {}
         self._closed = False
         self.dropped = 0                    # messages received after a write failure
-        self._sequence: dict[str, L.SequenceGaps] = {}
-        self._stamps: dict[str, L.StampGaps] = {}   # JointState topics
+        self._sequence: dict[str, loss.SequenceGaps] = {}
+        self._stamps: dict[str, loss.StampGaps] = {}   # JointState topics
         self._publishers: dict[str, int] = {}       # matched publishers, per poll
         self.error: str | None = None    # why recording stopped early
         given = {}
@@ -162,9 +162,9 @@ class Recorder:
             if self.writer.failure and self.error is None:  # failed while finishing
                 self._failed(self.writer.failure)
             try:
-                L.write_sidecar(self.writer.directory, self.loss)
+                loss.write_sidecar(self.writer.directory, self.loss)
             except OSError as exc:  # the bag itself is complete: say it, do not fail
-                self.node.get_logger().warning(f"recorder: {L.SIDECAR} not written: {exc}")
+                self.node.get_logger().warning(f"recorder: {loss.SIDECAR} not written: {exc}")
 
     # -- internals ---------------------------------------------------------------------------
     def _resolve(self, name: str) -> str:
@@ -229,10 +229,10 @@ class Recorder:
             self._subs[name] = sub
             self._types[name] = msg_type
             self._counts.setdefault(name, 0)
-            self._sequence.setdefault(name, L.SequenceGaps())
+            self._sequence.setdefault(name, loss.SequenceGaps())
             self._publishers[name] = len(publishers)
             if msg_type in STAMPED_TYPES:
-                self._stamps.setdefault(name, L.StampGaps())
+                self._stamps.setdefault(name, loss.StampGaps())
             self._pending.discard(name)
         self.node.get_logger().debug(
             f"recorder: {name} [{msg_type}] {qos.reliability.name.lower()}/"

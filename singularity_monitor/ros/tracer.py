@@ -40,8 +40,8 @@ from singularity_monitor.core.tracer import StepResult
 from singularity_monitor.core.tracer_config import TracerConfig
 from singularity_monitor.core.urdf import load_urdf
 from singularity_monitor.errors import SingularityMonitorError
-from singularity_monitor.ros import params as P
 from singularity_monitor.ros.fast_io import CdrJointStateOut
+from singularity_monitor.ros.params import declare
 from singularity_monitor.ros.qos import ROBOT_DESCRIPTION_QOS
 
 if TYPE_CHECKING:  # imported when recording starts: a tracer that does not record skips it
@@ -107,7 +107,7 @@ class TracerNode(Node):
 
     # -- set-up ------------------------------------------------------------------------------
     def _configure(self) -> None:
-        self.config = config = P.declare(self, TracerConfig)
+        self.config = config = declare(self, TracerConfig)
         self.rate = config.rate
         self.duration = config.duration
         self.max_steps = int(round(self.duration * self.rate))

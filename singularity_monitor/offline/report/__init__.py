@@ -22,8 +22,7 @@ from typing import Any
 import numpy as np
 
 from singularity_monitor.offline.plots import field_label, lambda_unit
-from singularity_monitor.offline.report import elements as EL
-from singularity_monitor.offline.report import guarantee as G
+from singularity_monitor.offline.report import elements, guarantee
 from singularity_monitor.offline.report.captions import caption
 from singularity_monitor.offline.report.paper import PAPER, is_pr2, paper_offsets, paper_table
 from singularity_monitor.offline.report.render import figure, render, write_atomic
@@ -109,8 +108,8 @@ def _context(run: Run, out_dir: Path) -> dict[str, Any]:
         "kind": run.kind,
         "title": f"{run.kind}: {chain.robot_name or 'robot'} — {Path(run.bag).name or run.bag}",
         "robot": chain.robot_name or "(unnamed robot)", "bag": run.bag,
-        "verdict": G.verdict(run), "summary": _summary_table(run),
-        "bottlenecks": G.bottleneck_table(run),
+        "verdict": guarantee.verdict(run), "summary": _summary_table(run),
+        "bottlenecks": guarantee.bottleneck_table(run),
         "bottleneck_note": "Certified radius: while this error alone stays within it, λmin ≥ "
                            "λ0 is guaranteed (docs/certified.md §2). First-order estimate: the "
                            "paper's γ (eq. 9, 14), NOT a guarantee. "
@@ -118,15 +117,15 @@ def _context(run: Run, out_dir: Path) -> dict[str, Any]:
                               "(not on the way into or out of it; see the singular region)."
                               if run.singular else
                               "Smallest over the ticks outside D (inside it every margin is 0)."),
-        "box": G.box_section(run), "region": G.region_section(run),
+        "box": guarantee.box_section(run), "region": guarantee.region_section(run),
         "paper": paper_table(run) if pr2 else None,
         "paper_note": f"λ0 = {run.lambda_0:g}. The paper's curve is not given, so only the shape "
                       "of the results compares; the geometry axes here are the PR2 URDF's "
                       "child-link frame axes, and the paper's frame for the error after the 3rd "
                       "joint is not stated (docs/replay.md).",
         "figures": [figure((out_dir / name).read_bytes(), name, caption(name)) for name in pngs],
-        "elements": EL.element_sections(run), "legend": EL.legend(run),
-        "exact": EL.exact_section(run) if run.kind == "validate" else None,
+        "elements": elements.element_sections(run), "legend": elements.legend(run),
+        "exact": elements.exact_section(run) if run.kind == "validate" else None,
         "notes": run.notes,
         "files": ", ".join(run.files + [f for f in ("summary.json", REPORT_FILE)
                                         if f not in run.files]),
