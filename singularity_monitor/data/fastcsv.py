@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import BinaryIO
 
 import numba as nb
 import numpy as np
@@ -33,7 +34,7 @@ _POW10 = np.array([float(f"1e{k}") for k in range(-330, 309)])  # correctly roun
 
 
 @nb.njit(cache=True, nogil=True)
-def _decompose(x):
+def _decompose(x: float) -> tuple[np.int64, int]:
     """|x| (finite, > 0) -> (10-digit integer r, decimal exponent e): |x| ~ r * 10**(e - 9).
     Scalars only (no arrays cross the call: no reference counting in the inner loop)."""
     shift = 0
@@ -46,7 +47,7 @@ def _decompose(x):
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _round10(x, e):
+def _round10(x: float, e: int) -> tuple[np.int64, int]:
     """x > 0 and its decimal exponent, exact or one too low -> (10-digit r, exponent e)."""
     if x >= _POW10[e + 331]:
         e += 1
@@ -73,7 +74,7 @@ _E10 = np.array([int(math.floor((k - 1023) * 0.30102999566398120)) for k in rang
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _put_uint(out, p, v):
+def _put_uint(out: np.ndarray, p: int, v: np.uint64) -> int:
     """Decimal digits of v (uint64) at out[p:], returns the new p."""
     n = 1
     t = v
@@ -88,7 +89,7 @@ def _put_uint(out, p, v):
 
 
 @nb.njit(cache=True, nogil=True)
-def _format(ints, floats, out):
+def _format(ints: np.ndarray, floats: np.ndarray, out: np.ndarray) -> int:
     """CSV text of the rows into ``out`` (large enough for the widest rows); returns its length.
     Floats: same digits as :func:`_decompose` (the 10-digit rounding), the normal-range exponent
     read from the bits instead of frexp/floor; the digits come from 32-bit integer arithmetic."""
@@ -211,11 +212,11 @@ def _format(ints, floats, out):
     return p
 
 
-def _row_width(ints, floats) -> int:
+def _row_width(ints: np.ndarray, floats: np.ndarray) -> int:
     return ints.shape[1] * _INT_WIDTH + floats.shape[1] * _FLOAT_WIDTH + 1
 
 
-def _check(ints, floats):
+def _check(ints: np.ndarray, floats: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ints = np.ascontiguousarray(ints, dtype=np.int64)
     floats = np.ascontiguousarray(floats, dtype=np.float64)
     if ints.ndim != 2 or floats.ndim != 2 or ints.shape[0] != floats.shape[0]:
@@ -234,7 +235,7 @@ def format_rows(ints: np.ndarray, floats: np.ndarray) -> bytes:
     return out[:_format(ints, floats, out)].tobytes()
 
 
-def write_rows(fh, ints: np.ndarray, floats: np.ndarray, buf: np.ndarray | None = None
+def write_rows(fh: BinaryIO, ints: np.ndarray, floats: np.ndarray, buf: np.ndarray | None = None
                ) -> np.ndarray:
     """Write the CSV lines of the rows to ``fh`` piece by piece (about 4 MB each, formatted
     into ``buf``, reused: the text stays in cache and nothing is copied); returns the buffer."""
@@ -265,7 +266,7 @@ class CsvWriter:
     """Writes blocks of rows to a binary file from a background thread (bounded queue of 2
     blocks, so memory stays flat). ``close()`` waits and re-raises a write error (OSError)."""
 
-    def __init__(self, fh, header: Sequence[str]):
+    def __init__(self, fh: BinaryIO, header: Sequence[str]) -> None:
         if isinstance(header, str):  # a pre-joined header cannot be quoted any more
             raise TypeError("CsvWriter takes the column names, not a joined header")
         self._fh = fh

@@ -30,11 +30,15 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
 
 from singularity_monitor.errors import JointStateError
+
+if TYPE_CHECKING:
+    from singularity_monitor.data.bag.batch import MessageBatch
 
 __all__ = ["BatchDecoder", "DECODE_ERRORS", "Decoded", "MAX_NAMES", "NameCache", "NoWantedName",
            "TooManyNames", "decode", "decode_joint_state", "parse_names", "read_stamp"]
@@ -154,7 +158,7 @@ def decode(data: bytes, cache: NameCache) -> tuple[int, int, bytes]:
 
 
 @nb.njit(cache=True, nogil=True)
-def _tail_fits(buf, q, end):
+def _tail_fits(buf: np.ndarray, q: int | np.int64, end: int) -> bool:
     """The velocity and effort sequences after the positions (offset q) fit before ``end``:
     the message is whole, as a strict CDR reader (rclpy's) requires."""
     for _ in range(2):
@@ -191,8 +195,10 @@ def read_stamp(data: bytes) -> tuple[int, int]:
 
 
 @nb.njit(cache=True, nogil=True)
-def _decode_kernel(buf, offset, length, keys, key_start, key_len, key_lid, lids, stamps, counts,
-                   flat):
+def _decode_kernel(buf: np.ndarray, offset: np.ndarray, length: np.ndarray, keys: np.ndarray,
+                   key_start: np.ndarray, key_len: np.ndarray, key_lid: np.ndarray,
+                   lids: np.ndarray, stamps: np.ndarray, counts: np.ndarray, flat: np.ndarray
+                   ) -> np.int64:
     """:func:`decode` of many messages (byte ranges of ``buf``) whose name list is one of the
     known ones (``keys``: the names-region bytes of each, back to back). Writes name list id,
     stamp, position count and the positions (back to back in ``flat``); a message that does not
@@ -268,7 +274,8 @@ class Decoded:
 
     __slots__ = ("log", "stamp", "lid", "count", "flat")
 
-    def __init__(self, log, stamp, lid, count, flat):
+    def __init__(self, log: np.ndarray, stamp: np.ndarray, lid: np.ndarray, count: np.ndarray,
+                 flat: np.ndarray) -> None:
         self.log, self.stamp, self.lid, self.count, self.flat = log, stamp, lid, count, flat
 
     def __len__(self) -> int:
@@ -282,7 +289,8 @@ class Decoded:
                         self.flat[f:]))
 
     @staticmethod
-    def of(logs, stamps, lids, raws) -> Decoded:
+    def of(logs: Sequence[int], stamps: Sequence[int], lids: Sequence[int],
+           raws: Sequence[bytes]) -> Decoded:
         return Decoded(np.array(logs, dtype=np.int64), np.array(stamps, dtype=np.int64),
                        np.array(lids, dtype=np.int64),
                        np.array([len(r) >> 3 for r in raws], dtype=np.int64),
@@ -322,7 +330,7 @@ class BatchDecoder:
         self.key_lid = np.array([ids[k] for k in keys], dtype=np.int64)
         self.nkeys = len(keys)
 
-    def decode(self, batch, a: int, b: int) -> Decoded:
+    def decode(self, batch: MessageBatch, a: int, b: int) -> Decoded:
         self._keys()
         n = b - a
         off, ln = batch.offset[a:b], batch.length[a:b]

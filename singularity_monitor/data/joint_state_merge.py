@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import array
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numba as nb
@@ -54,8 +54,10 @@ NAMES_REPORTED = 256
 # --------------------------------------------------------------------------------------------
 
 @nb.njit(cache=True)
-def _merge_kernel(lids, starts, counts, flat, maps, map_start, map_len, state, known, n_known,
-                  out_q, status):
+def _merge_kernel(lids: np.ndarray, starts: np.ndarray, counts: np.ndarray, flat: np.ndarray,
+                  maps: np.ndarray, map_start: np.ndarray, map_len: np.ndarray,
+                  state: np.ndarray, known: np.ndarray, n_known: np.ndarray, out_q: np.ndarray,
+                  status: np.ndarray) -> int:
     """Merge a block of messages. Message i names list ``lids[i]`` whose map to chain joints
     is ``maps[map_start[lid]:map_start[lid] + map_len[lid]]`` (-1: not a chain joint; map_len
     -1 marks a list that is malformed by itself); its positions are
@@ -120,14 +122,14 @@ class _BoundedNames:
     def __contains__(self, name: str) -> bool:
         return name in self.names
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(self.names)
 
     def __len__(self) -> int:
         return len(self.names)
 
 
-def _as_float64(positions) -> np.ndarray:
+def _as_float64(positions: Sequence[float] | np.ndarray | array.array) -> np.ndarray:
     if type(positions) is np.ndarray and positions.dtype == np.float64 and positions.ndim == 1:
         return positions
     if isinstance(positions, array.array) and positions.typecode == "d":
@@ -252,7 +254,8 @@ class JointStateMerger:
         return out[:rows], status
 
     # -- one message (monitor) ---------------------------------------------------------------
-    def merge_one(self, names: Sequence[str], positions) -> tuple[int, str | None]:
+    def merge_one(self, names: Sequence[str], positions: Sequence[float] | np.ndarray
+                  ) -> tuple[int, str | None]:
         """Merge one message: (status, reason). ``reason`` is None unless the message is
         rejected (MALFORMED, NONFINITE): then it says why, e.g. "2 names but 3 positions".
         ``positions``: a float64 numpy array, an ``array.array('d')`` (rclpy) or a sequence.

@@ -35,6 +35,7 @@ import re
 import shutil
 import stat
 from pathlib import Path
+from types import TracebackType
 
 from singularity_monitor.core.files import FileRefused, read_regular_file
 from singularity_monitor.errors import ReplayError
@@ -44,6 +45,9 @@ __all__ = ["MARKER", "OutputLock", "OutputRefused", "StagedDir", "check_replacea
            "remove_tree", "write_bytes", "write_marker"]
 
 #: the marker file of an output directory we created (its content names the package)
+#: a path as the commands take it (argparse gives str, the library Path)
+StrPath = str | os.PathLike[str]
+
 MARKER = ".singularity_monitor"
 MARKER_TEXT = b"singularity_monitor output directory: safe to replace by its commands\n"
 #: names replay and validate write (outputs written before the marker existed are ours too)
@@ -63,7 +67,7 @@ def _err(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
-def inside(root, name: str | os.PathLike) -> Path:
+def inside(root: StrPath, name: StrPath) -> Path:
     """``root / name`` after checking ``name`` is relative, has no ``..`` and that no existing
     component below ``root`` is a symbolic link (OutputRefused otherwise)."""
     text = os.fspath(name)
@@ -85,7 +89,7 @@ def inside(root, name: str | os.PathLike) -> Path:
     return path
 
 
-def make_dir(root, name: str | os.PathLike | None = None) -> Path:
+def make_dir(root: StrPath, name: StrPath | None = None) -> Path:
     """Create ``root/name`` (``inside``) as real directories, none of them a link."""
     path = Path(root) if name is None else inside(root, name)
     base = Path(root)
@@ -109,7 +113,7 @@ _NEW_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
     | getattr(os, "O_CLOEXEC", 0)
 
 
-def open_new(path) -> int:
+def open_new(path: StrPath) -> int:
     """A new file at ``path`` for writing (its descriptor): ``O_CREAT|O_EXCL|O_NOFOLLOW``, so
     nothing already there (a planted link, a FIFO) is written through. A stale entry of that
     name (a run killed while writing it) is removed first: removing a link leaves its target."""
@@ -127,7 +131,7 @@ def open_new(path) -> int:
         raise OutputRefused(f"cannot create {path}: {_err(exc)}") from None
 
 
-def write_bytes(path, data: bytes) -> None:
+def write_bytes(path: StrPath, data: bytes) -> None:
     """``data`` into ``path`` whole or not at all: ``<path>.part`` (:func:`open_new`), then
     renamed over ``path`` (a link there is replaced, not followed)."""
     path = Path(path)
@@ -145,7 +149,7 @@ def write_bytes(path, data: bytes) -> None:
         raise
 
 
-def write_marker(directory) -> None:
+def write_marker(directory: StrPath) -> None:
     """Mark ``directory`` as an output directory of ours."""
     try:
         write_bytes(Path(directory) / MARKER, MARKER_TEXT)
@@ -162,7 +166,7 @@ def _entries(directory: Path) -> list[os.DirEntry] | None:
         return None
 
 
-def is_ours(directory) -> bool:
+def is_ours(directory: StrPath) -> bool:
     """``directory`` (not a link) is an output directory of ours: it holds our marker (a
     regular file with our text), or only regular files of the names replay and validate
     write, summary.json among them (outputs of versions before the marker), or nothing."""
@@ -196,7 +200,7 @@ def _mcap_library(path: Path) -> bytes:
         os.close(fd)
 
 
-def is_our_bag(directory) -> bool:
+def is_our_bag(directory: StrPath) -> bool:
     """``directory`` (not a link) is a bag our BagWriter wrote: only regular files of a bag's
     names inside (metadata.yaml, ``*.mcap``, the writer's reserve file), and every MCAP file
     starts with the MCAP magic and a header naming ``singularity_monitor``. An empty
@@ -219,7 +223,7 @@ def is_our_bag(directory) -> bool:
                and b"singularity_monitor" in _mcap_library(Path(e.path)) for e in mcaps)
 
 
-def check_replaceable(path, flag: str, bag: bool = False) -> None:
+def check_replaceable(path: StrPath, flag: str, bag: bool = False) -> None:
     """Refuse (one line naming ``flag``) to delete ``path`` unless it does not exist or is
     ours: an output directory of ours, or with ``bag`` a bag we wrote."""
     path = Path(path)
@@ -239,7 +243,7 @@ def check_replaceable(path, flag: str, bag: bool = False) -> None:
                             "new directory, or remove it yourself)")
 
 
-def remove_tree(path) -> None:
+def remove_tree(path: StrPath) -> None:
     """Remove ``path``: a link or file is unlinked (its target kept), a directory removed
     without following any link inside (``shutil.rmtree``'s descriptor-based walk)."""
     path = Path(path)
@@ -257,7 +261,7 @@ class OutputLock:
     """An exclusive ``flock`` on ``directory/.lock`` while the run lasts; a second run into the
     directory is refused with one line (the lock goes with the process, even on SIGKILL)."""
 
-    def __init__(self, directory, flag: str = "--out"):
+    def __init__(self, directory: StrPath, flag: str = "--out") -> None:
         self.path = Path(directory) / ".lock"
         self.flag = flag
         self.fd: int | None = None
@@ -282,7 +286,7 @@ class OutputLock:
         self.fd = fd
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         if self.fd is not None:
             os.close(self.fd)  # releases the lock
             self.fd = None
@@ -336,7 +340,7 @@ class StagedDir:
     exception, a stop included) removes it and leaves ``target`` as it was. ``flag`` names the
     option in refusals (``--out``)."""
 
-    def __init__(self, target, flag: str = "--out"):
+    def __init__(self, target: StrPath, flag: str = "--out") -> None:
         self.target = Path(target)
         self.flag = flag
         if self.target.name in ("", ".", "..") or os.path.islink(self.target):
@@ -362,7 +366,8 @@ class StagedDir:
     def __enter__(self) -> StagedDir:
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
         if exc_type is not None:
             self.discard()
 

@@ -16,14 +16,18 @@ GIL) while the caller decodes and computes the next block.
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from singularity_monitor.data.background import BackgroundWriter
+
+if TYPE_CHECKING:  # pyarrow loads when a table is written
+    import pyarrow as pa
 
 __all__ = ["CONFIG_KEY", "ColumnSpec", "ParquetWriter", "UNITS_KEY"]
 
@@ -43,7 +47,7 @@ class ColumnSpec:
     dtype: str = "float64"
 
 
-def _schema(columns: Sequence[ColumnSpec], metadata: dict[str, Any]):
+def _schema(columns: Sequence[ColumnSpec], metadata: dict[str, Any]) -> pa.Schema:
     import pyarrow as pa
 
     fields = [pa.field(c.name, pa.int64() if c.dtype == "int64" else pa.float64(),
@@ -61,7 +65,8 @@ class ParquetWriter:
     ``close()`` finishes the file and renames it into place; ``abandon()`` removes it. Write
     errors surface as OSError from ``write`` or ``close``."""
 
-    def __init__(self, path, columns: Sequence[ColumnSpec], metadata: dict[str, Any]):
+    def __init__(self, path: str | os.PathLike[str], columns: Sequence[ColumnSpec],
+                 metadata: dict[str, Any]) -> None:
         import pyarrow.parquet as pq
 
         self.path = Path(path)

@@ -19,9 +19,12 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from singularity_monitor.core.kinematics import REFERENCES, ROWS
+
+if TYPE_CHECKING:
+    from singularity_monitor.core.margins import MarginModel
 
 __all__ = ["CHECKS", "FORMAT", "KEYS", "NotUnderstood", "UNCERTAINTY_KEYS", "document", "parse",
            "parse_checked", "settings"]
@@ -60,7 +63,7 @@ def document(robot: str, settings: dict[str, Any], fields: list[str]) -> str:
     return json.dumps(doc, sort_keys=True)
 
 
-def settings(model) -> dict[str, Any]:
+def settings(model: MarginModel) -> dict[str, Any]:
     """The value of every key of :data:`KEYS` a MarginModel was built with (as a document
     carries them: lists, not tuples)."""
     st, c = model.settings, model.chain

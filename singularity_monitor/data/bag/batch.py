@@ -7,9 +7,12 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from mcap.records import Schema
 
 __all__ = ["BagStorage", "MessageBatch", "ReadReport", "emit_batch"]
 
@@ -72,7 +75,9 @@ class MessageBatch:
 
     __slots__ = ("buf", "offset", "length", "log_time", "topic", "entries")
 
-    def __init__(self, buf, offset, length, log_time, topic, entries):
+    def __init__(self, buf: np.ndarray, offset: np.ndarray, length: np.ndarray,
+                 log_time: np.ndarray, topic: np.ndarray,
+                 entries: list[tuple[str, Schema | None, int]]) -> None:
         self.buf, self.offset, self.length = buf, offset, length
         self.log_time, self.topic, self.entries = log_time, topic, entries
 

@@ -6,6 +6,11 @@ can be cut so that each side reads in the same log-time order as the whole
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from mcap.records import ChunkIndex
+    from mcap.summary import Summary
 
 __all__ = ["ChunkInfo", "clean_boundaries", "index_counts"]
 
@@ -26,7 +31,7 @@ class ChunkInfo:
     messages: dict
 
 
-def index_counts(ci, summary) -> dict:
+def index_counts(ci: ChunkIndex, summary: Summary) -> dict:
     """{topic: messages} of one chunk: each message index record (opcode, length, channel id,
     array length, 16 bytes per message) lies between its offset and the next one's."""
     offsets = sorted(ci.message_index_offsets.items(), key=lambda kv: kv[1])

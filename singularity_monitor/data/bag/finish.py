@@ -15,7 +15,7 @@ import io
 import os
 import struct
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from mcap.data_stream import ReadDataStream, RecordBuilder
@@ -26,6 +26,7 @@ from mcap.records import (
     ChunkIndex,
     DataEnd,
     Footer,
+    McapRecord,
     MessageIndex,
     Metadata,
     MetadataIndex,
@@ -218,7 +219,7 @@ def finish_file(fd: int, limit: int, schemas: list[Schema], channels: list[Chann
         s = RecordBuilder()
         offsets = []
 
-        def group(opcode, records):
+        def group(opcode: int, records: Sequence[McapRecord]) -> None:
             if not records:
                 return
             start = s.count

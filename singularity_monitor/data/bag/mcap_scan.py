@@ -11,11 +11,12 @@ import struct
 import zlib
 from collections.abc import Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Footer, Message, Schema
+from mcap.records import Channel, Chunk, ChunkIndex, Footer, McapRecord, Message, Schema
 from mcap.stream_reader import breakup_chunk
 
 from singularity_monitor.data.bag.batch import ReadReport
@@ -145,7 +146,7 @@ class McapScan:
                 self._damage(off, ci.chunk_length, "chunk never reached by the scan", ci)
 
     # -- records ------------------------------------------------------------------------------
-    def indexed_chunk(self, f, ci) -> ChunkMessages | None:
+    def indexed_chunk(self, f: BinaryIO, ci: ChunkIndex) -> ChunkMessages | None:
         rep = self.report
         f.seek(ci.chunk_start_offset)
         raw = f.read(ci.chunk_length)
@@ -240,13 +241,14 @@ class McapScan:
             return unit
         return None
 
-    def _definition(self, rec) -> None:
+    def _definition(self, rec: McapRecord) -> None:
         if isinstance(rec, Schema):
             self.schemas.setdefault(rec.id, rec)
         elif isinstance(rec, Channel):
             self.channels.setdefault(rec.id, rec)
 
-    def _damage(self, offset: int, length: int, why: str, ci=None, chunk: bool = False) -> None:
+    def _damage(self, offset: int, length: int, why: str, ci: ChunkIndex | None = None,
+                chunk: bool = False) -> None:
         """A chunk (or a byte range holding one) that cannot be read goes to report.damaged;
         damage between chunks (message indexes, repeated definitions) loses no message: a
         note."""
@@ -271,7 +273,8 @@ class ChunkMessages:
 
     __slots__ = ("buf", "offset", "length", "log_time", "channel")
 
-    def __init__(self, buf, offset, length, log_time, channel):
+    def __init__(self, buf: np.ndarray, offset: np.ndarray, length: np.ndarray,
+                 log_time: np.ndarray, channel: np.ndarray) -> None:
         self.buf, self.offset, self.length = buf, offset, length
         self.log_time, self.channel = log_time, channel
 

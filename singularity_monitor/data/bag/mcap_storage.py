@@ -200,8 +200,8 @@ class McapStorage:
                 yield emit_batch(report, pool)
 
 
-def topic_indices(channel: np.ndarray, scan, index: dict, entries: list, wanted, fi: int
-                   ) -> np.ndarray:
+def topic_indices(channel: np.ndarray, scan: McapScan, index: dict, entries: list,
+                  wanted: set | None, fi: int) -> np.ndarray:
     """The entry (topic, schema, file) index of every message of a chunk from its channel
     ids, -1 for a channel not wanted or unknown; new channels are added to ``index`` and
     ``entries`` on first sight (both readers' rule)."""

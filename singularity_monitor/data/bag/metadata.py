@@ -38,11 +38,11 @@ MAX_YAML_NODES = 200_000
 class _StrictSafeLoader(yaml.SafeLoader):
     """SafeLoader without anchors/aliases and with a node budget."""
 
-    def __init__(self, stream, max_nodes: int):
+    def __init__(self, stream: str | bytes, max_nodes: int) -> None:
         super().__init__(stream)
         self._nodes_left = max_nodes
 
-    def compose_node(self, parent, index):
+    def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node | None:
         event = self.peek_event()
         if isinstance(event, yaml.AliasEvent):
             raise yaml.YAMLError(f"aliases are refused (line {event.start_mark.line + 1})")

@@ -33,9 +33,9 @@ front that picks the storage.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from singularity_monitor.core.files import FileRefused, check_regular_file
 from singularity_monitor.data.bag.batch import BagStorage, MessageBatch, ReadReport, emit_batch
@@ -45,6 +45,9 @@ from singularity_monitor.data.bag.mcap_scan import MAX_CHUNK_BYTES
 from singularity_monitor.data.bag.mcap_storage import McapStorage
 from singularity_monitor.data.bag.metadata import BagMetadata, bag_files, read_metadata
 from singularity_monitor.data.bag.sqlite import Db3Storage
+
+if TYPE_CHECKING:
+    from mcap.records import Schema
 
 __all__ = ["MAX_CHUNK_BYTES", "BagReader"]
 
@@ -59,7 +62,7 @@ class BagReader:
     metadata.yaml that is malformed, too large or points outside the directory.
     """
 
-    def __init__(self, path):
+    def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
         if not os.path.lexists(self.path):
             raise BagError(f"{self.path}: no such bag (file or directory)")
@@ -128,12 +131,14 @@ class BagReader:
         return [f"metadata.yaml's message counts disagree with the {self.storage.counts_from}: "
                 f"{'; '.join(bad[:4])}{'; ...' if len(bad) > 4 else ''}; metadata.yaml ignored"]
 
-    def messages(self, topics=None) -> Iterator[tuple[str, str, int, bytes]]:
+    def messages(self, topics: Collection[str] | None = None
+                 ) -> Iterator[tuple[str, str, int, bytes]]:
         """Yields ``(topic, msg_type, log_time_ns, cdr_bytes)`` in log-time order."""
         for topic, schema, _fi, log_time, data in self._iter(topics):
             yield topic, (schema.name if schema else ""), log_time, data
 
-    def decoded(self, topics=None) -> Iterator[tuple[str, str, int, Any]]:
+    def decoded(self, topics: Collection[str] | None = None
+                ) -> Iterator[tuple[str, str, int, Any]]:
         """Like :meth:`messages` with the CDR payload decoded into a Python object (fields as
         attributes, e.g. ``msg.position``, ``msg.header.stamp.sec``), via mcap_ros2."""
         from mcap_ros2.decoder import DecoderFactory
@@ -158,10 +163,11 @@ class BagReader:
     def __enter__(self) -> BagReader:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         pass
 
-    def batches(self, topics=None) -> Iterator[MessageBatch]:
+    def batches(self, topics: Collection[str] | None = None
+                ) -> Iterator[MessageBatch]:
         """Like :meth:`messages`, a few thousand messages at a time (about one chunk per batch):
         the same messages in the same order, without a Python object per message."""
         wanted = None if topics is None else {topic_name(t) for t in topics} | set(topics)
@@ -188,7 +194,8 @@ class BagReader:
         return self.storage.between_chunks() if isinstance(self.storage, McapStorage) \
             else ReadReport()
 
-    def chunk_batches(self, first: int, stop: int, topics=None) -> Iterator[MessageBatch]:
+    def chunk_batches(self, first: int, stop: int, topics: Collection[str] | None = None
+                      ) -> Iterator[MessageBatch]:
         """Like :meth:`batches` for chunks ``first`` to ``stop - 1`` of :meth:`chunks` only
         (:meth:`McapStorage.chunk_batches`); BagError for a bag without a chunk index."""
         if not isinstance(self.storage, McapStorage):
@@ -197,7 +204,8 @@ class BagReader:
         yield from self.storage.chunk_batches(first, stop, wanted)
 
     # -- internals ---------------------------------------------------------------------------
-    def _iter(self, topics):
+    def _iter(self, topics: Collection[str] | None
+              ) -> Iterator[tuple[str, Schema | None, int, int, bytes]]:
         for batch in self.batches(topics):
             buf, entries = batch.buf, batch.entries
             for t, o, n, lt in zip(batch.topic.tolist(), batch.offset.tolist(),

@@ -10,7 +10,8 @@ MESSAGE, SCHEMA, CHANNEL = 0x05, 0x03, 0x04
 
 
 @nb.njit(cache=True, nogil=True)
-def scan_records(buf, opcode, start, length, channel, log_time):
+def scan_records(buf: np.ndarray, opcode: np.ndarray, start: np.ndarray, length: np.ndarray,
+                 channel: np.ndarray, log_time: np.ndarray) -> int:
     """Records of a chunk's uncompressed data ``buf`` (uint8): per record opcode, body start and
     length, and for messages (opcode 5) channel id and log time (data = body[22:]). Returns the
     number of records, or -1 when a record is cut off or a message body is shorter than its
@@ -45,7 +46,8 @@ def scan_records(buf, opcode, start, length, channel, log_time):
 
 
 @nb.njit(cache=True, nogil=True)
-def gather(buf, offset, length, out):
+def gather(buf: np.ndarray, offset: np.ndarray, length: np.ndarray, out: np.ndarray
+           ) -> np.ndarray:
     """Copies the byte ranges ``buf[offset[i]:offset[i] + length[i]]`` back to back into
     ``out``; returns their new offsets."""
     new = np.empty(offset.shape[0], dtype=np.int64)

@@ -13,13 +13,16 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from mcap.records import Schema
 
 from singularity_monitor.data.bag.batch import MessageBatch, ReadReport
 from singularity_monitor.data.bag.common import BagError
+
+if TYPE_CHECKING:  # rosbags loads only when a .db3 bag is read
+    from rosbags.interfaces import Connection
 
 __all__ = ["Db3Storage"]
 
@@ -62,7 +65,7 @@ class Db3Storage:
         """MCAP channel metadata: none in a SQLite3 bag."""
         return {}
 
-    def _schema(self, conn) -> Schema | None:
+    def _schema(self, conn: Connection) -> Schema | None:
         """The connection's ros2msg definition as an MCAP Schema (the bag's own, else the
         installed .msg files'; None when neither is there)."""
         if conn.msgtype not in self._schemas:

@@ -29,7 +29,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, cast
+from typing import IO, TYPE_CHECKING, cast
 
 import yaml
 from mcap.records import Channel, Metadata, Schema
@@ -44,6 +44,9 @@ from singularity_monitor.data.bag.common import (
 from singularity_monitor.data.bag.msgdef import full_type, message_definition
 from singularity_monitor.data.bag.qos import normalize_qos, qos_profiles_yaml
 from singularity_monitor.data.bag.typehash import type_hash
+
+if TYPE_CHECKING:  # finish loads only when a file is finished
+    from singularity_monitor.data.bag.finish import DataScan
 
 #: When a bag is fsync'd (module doc).
 FSYNC_POLICIES = ("none", "chunk", "close")
@@ -66,7 +69,7 @@ class _OSFile:
         self._fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)  # read: finish_file
         self.pos = 0
 
-    def write(self, data) -> int:
+    def write(self, data: bytes | bytearray | memoryview) -> int:
         view = memoryview(data)
         n = len(view)
         while view:
@@ -147,10 +150,10 @@ class BagWriter:
     lose (see module doc).
     """
 
-    def __init__(self, directory, compression: str = "zstd",
+    def __init__(self, directory: str | os.PathLike[str], compression: str | None = "zstd",
                  chunk_size: int = DEFAULT_CHUNK_SIZE,
                  chunk_interval_s: float = DEFAULT_CHUNK_INTERVAL_S,
-                 overwrite: bool = False, fsync: str = "close", reserve: bool = True):
+                 overwrite: bool = False, fsync: str = "close", reserve: bool = True) -> None:
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE, "": CompressionType.NONE, None: CompressionType.NONE}
         if compression not in comp:
@@ -345,10 +348,10 @@ class BagWriter:
     def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def __del__(self):  # a writer dropped without close() still releases its descriptor
+    def __del__(self) -> None:  # a writer dropped without close() still releases its descriptor
         f = getattr(self, "_file", None)
         if f is not None and not getattr(self, "_closed", True):
             f.close()
@@ -400,7 +403,8 @@ class BagWriter:
         written = None
         note = ""
         if self._file.fd >= 0:
-            def rosbag2_record(scan) -> Metadata:  # what close() adds: info for a lone .mcap
+            # what close() adds: info for a lone .mcap
+            def rosbag2_record(scan: DataScan) -> Metadata:
                 return Metadata(name="rosbag2", metadata={"serialized_metadata": yaml.safe_dump(
                     self._metadata(self._counts_from(scan), scan),
                     sort_keys=False).rstrip("\n")})
@@ -453,14 +457,14 @@ class BagWriter:
                         schema_id=self._schemas[t.msg_type], metadata=dict(t.metadata or {}))
                 for t in self._topics.values()]
 
-    def _counts_from(self, scan) -> dict[str, int]:
+    def _counts_from(self, scan: DataScan) -> dict[str, int]:
         by_id = {t.channel_id: t.name for t in self._topics.values()}
         return {by_id[c]: n for c, n in scan.counts.items() if c in by_id}
 
     def _write_metadata_yaml(self, info: dict) -> None:
         write_metadata_yaml(self.directory, info, self.fsync != "none")
 
-    def _metadata(self, counts: dict | None = None, scan=None) -> dict:
+    def _metadata(self, counts: dict | None = None, scan: DataScan | None = None) -> dict:
         """metadata.yaml's rosbag2_bagfile_information; ``counts``/``scan``: what a finished
         file really holds after a failure (else what was written)."""
         counts = counts if counts is not None else {n: t.count for n, t in self._topics.items()}
