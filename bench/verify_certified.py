@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "test"))
 from independent import IndependentArm, box_samples, segment_samples
 from robots import arm_case, our_chain, random_configurations
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.certified import CertifiedModel, Uncertainty
 from singularity_monitor.core.margins import MarginModel, MarginSettings
 
@@ -61,8 +61,8 @@ def adversary(cm: CertifiedModel, q: np.ndarray, half: np.ndarray, starts: np.nd
     def f(delta):
         x = base.copy()
         x[col_of] += delta
-        K.margins_kernel(x, twists, frames0, tip0, prismatic, real, cm._rows, cm._reference,
-                         cm.lambda_0, none, eig, dcol, mcol, e6, e6)
+        kinematics.margins_kernel(x, twists, frames0, tip0, prismatic, real, cm._rows,
+                                  cm._reference, cm.lambda_0, none, eig, dcol, mcol, e6, e6)
         return float(eig[0]), dcol[col_of].copy()
 
     bounds = list(zip(-half, half))

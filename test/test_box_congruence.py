@@ -223,7 +223,7 @@ def test_box_status_rule_on_unseen_arms():
 
     from singularity_monitor.core.certified import Uncertainty
     from singularity_monitor.core.margins import MarginModel, MarginSettings
-    from singularity_monitor.live import diagnostics as D
+    from singularity_monitor.live import diagnostics
 
     arms = (("ur_description/urdf/ur10_robot.urdf", "base_link", "tool0"),
             ("tiago_description/robots/tiago_no_hand.urdf", "torso_fixed_link",
@@ -247,11 +247,11 @@ def test_box_status_rule_on_unseen_arms():
             safe += 1
             m = model.evaluate(q)
             scale = float(m["certified_scale"])
-            st = D.box_status("m", "hw", model, latest=scale, window_min=scale,
-                              worst=int(m["box_outcome"]), ticks=1, slow=None, now=0.0)
+            st = diagnostics.box_status("m", "hw", model, latest=scale, window_min=scale,
+                                        worst=int(m["box_outcome"]), ticks=1, slow=None, now=0.0)
             if scale >= 1.0:
                 certified += 1
-                assert st.level == D.OK, st
+                assert st.level == diagnostics.OK, st
         assert safe >= 5 and certified >= 0.6 * safe, (urdf, safe, certified)
 
 
@@ -264,7 +264,7 @@ def test_box_status_levels_from_both_ends():
     no search answered yet is WARN; certified is OK."""
     from singularity_monitor.core.certified import Uncertainty
     from singularity_monitor.core.margins import MarginModel, MarginSettings
-    from singularity_monitor.live import diagnostics as D
+    from singularity_monitor.live import diagnostics
     from singularity_monitor.live.slow_margins import SlowResult
 
     chain, ia = arm("pr2")
@@ -282,18 +282,18 @@ def test_box_status_levels_from_both_ends():
 
     def status(witness, slow=True, scale=s_c, worst=1):
         sl = SlowResult(model, q, 1.0, None, witness, None, 1.0) if slow else None
-        return D.box_status("m", "hw", model, latest=scale, window_min=scale, worst=worst,
-                            ticks=1, slow=sl, now=2.0)
+        return diagnostics.box_status("m", "hw", model, latest=scale, window_min=scale, worst=worst,
+                                      ticks=1, slow=sl, now=2.0)
 
     inside = replace(wit, scale=0.9)
     near = replace(wit, scale=1.5)
     st = status(inside)
-    assert st.level == D.ERROR and st.as_dict()["outcome"] == "unsafe"
+    assert st.level == diagnostics.ERROR and st.as_dict()["outcome"] == "unsafe"
     st = status(near)
-    assert st.level == D.WARN and "unsafe at 1.5" in st.message
+    assert st.level == diagnostics.WARN and "unsafe at 1.5" in st.message
     assert float(st.as_dict()["unsafe_scale"]) == 1.5
     st = status(None)
-    assert st.level == D.OK and "not certified" in st.message
+    assert st.level == diagnostics.OK and "not certified" in st.message
     assert st.as_dict()["outcome"] == "not_certified"
-    assert status(None, slow=False).level == D.WARN
-    assert status(None, scale=1.2, worst=0).level == D.OK
+    assert status(None, slow=False).level == diagnostics.WARN
+    assert status(None, scale=1.2, worst=0).level == diagnostics.OK

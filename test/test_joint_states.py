@@ -14,7 +14,7 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from singularity_monitor.data import joint_state_cdr as JS
+from singularity_monitor.data import joint_state_cdr
 from singularity_monitor.data.joint_state_cdr import NameCache, decode_joint_state
 from singularity_monitor.data.joint_state_merge import (
     INCOMPLETE,
@@ -46,7 +46,7 @@ def _check_against_rclpy(raw: bytes, cache) -> None:
     assert stamp == ref.header.stamp.sec * 10**9 + ref.header.stamp.nanosec
     assert names == tuple(ref.name)
     np.testing.assert_array_equal(pos, np.array(ref.position, dtype=float))
-    assert JS.read_stamp(raw) == (ref.header.stamp.sec, ref.header.stamp.nanosec)
+    assert joint_state_cdr.read_stamp(raw) == (ref.header.stamp.sec, ref.header.stamp.nanosec)
 
 
 VARIED = [
@@ -95,7 +95,7 @@ def test_empty_name_list_on_a_fresh_cache_is_a_result_not_an_error():
                                  b"\x00\x00\x00\x00" + bytes(40),  # big-endian CDR
                                  _msg(["a", "b"], [1.0, 2.0])[:-20]])  # truncated
 def test_decoder_refuses_non_joint_states(raw):
-    with pytest.raises(JS.DECODE_ERRORS):
+    with pytest.raises(joint_state_cdr.DECODE_ERRORS):
         decode_joint_state(raw)
     assert merge_joint_states(["a"], [raw])[1].tolist() == [MALFORMED]
 
@@ -140,7 +140,7 @@ def test_batched_path_follows_the_rules():
 
 def test_batched_path_in_several_blocks_equals_one_block():
     cache = NameCache()
-    decoded = [JS.decode(_msg(n, p), cache) for n, p, *_ in SEQUENCE]
+    decoded = [joint_state_cdr.decode(_msg(n, p), cache) for n, p, *_ in SEQUENCE]
     merger = JointStateMerger(CHAIN, cache)
     qs_all, st_all = [], []
     for a, b in ((0, 3), (3, 4), (4, 11), (11, len(decoded))):

@@ -11,7 +11,7 @@ import pytest
 from paths import REPO
 
 from singularity_monitor.live.monitor_state import DEFAULT_NODE_NAME
-from singularity_monitor.ros import monitor as M
+from singularity_monitor.ros import monitor
 
 pytestmark = pytest.mark.ros
 
@@ -76,15 +76,15 @@ def test_remappings_are_the_node_inputs():
     node = _calls(tree, "Node")[0]
     remaps = next(k.value for k in node.keywords if k.arg == "remappings")
     sources = [_value(pair.elts[0], {}) for pair in remaps.elts]
-    assert sorted(sources) == sorted([M.JOINT_STATES_TOPIC, M.ROBOT_DESCRIPTION_TOPIC])
+    assert sorted(sources) == sorted([monitor.JOINT_STATES_TOPIC, monitor.ROBOT_DESCRIPTION_TOPIC])
     args = _arguments(tree)
     for pair in remaps.elts:  # each target is a declared argument, defaulting to no remap
         target = pair.elts[1]
         assert target.func.id == "LaunchConfiguration"
         name = target.args[0].value
         assert name in args
-    assert _value(args["joint_states"], {}) == M.JOINT_STATES_TOPIC
-    assert _value(args["robot_description_topic"], {}) == M.ROBOT_DESCRIPTION_TOPIC
+    assert _value(args["joint_states"], {}) == monitor.JOINT_STATES_TOPIC
+    assert _value(args["robot_description_topic"], {}) == monitor.ROBOT_DESCRIPTION_TOPIC
 
 
 def test_defaults_name_existing_installed_files():
@@ -121,8 +121,9 @@ def test_base_and_tip_link_arguments_override_the_params_file():
     for link in ("base_link", "tip_link"):
         assert _value(args[link], {}) == ""
     src = LAUNCH.read_text(encoding="utf-8")
-    monitor = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "_monitor")
-    body = ast.get_source_segment(src, monitor)
+    monitor_def = next(n for n in tree.body
+                       if isinstance(n, ast.FunctionDef) and n.name == "_monitor")
+    body = ast.get_source_segment(src, monitor_def)
     assert 'LaunchConfiguration("base_link")' in body and 'LaunchConfiguration("tip_link")' in body
     assert "parameters.append({link: ParameterValue(value" in body
     assert body.index("params_file") < body.index("base_link")

@@ -25,7 +25,7 @@ from std_msgs.msg import Float64
 
 from singularity_monitor import resources
 from singularity_monitor.live.monitor_state import DEFAULT_NODE_NAME
-from singularity_monitor.ros import monitor as M
+from singularity_monitor.ros import monitor
 from singularity_monitor.ros.topics import TICK_TOPICS
 
 pytestmark = pytest.mark.ros
@@ -97,7 +97,7 @@ def published(ros_context):
 
     params = yaml.safe_load(resources.config_file("monitor.yaml").read_text())["/**"]
     params = params["ros__parameters"]
-    mon = M.MonitorNode(context=ros_context, parameter_overrides=[
+    mon = monitor.MonitorNode(context=ros_context, parameter_overrides=[
         Parameter("robot_description", value=resources.pr2_urdf().read_text()),
         Parameter("base_link", value=params["base_link"]),
         Parameter("tip_link", value=params["tip_link"]),
@@ -107,14 +107,14 @@ def published(ros_context):
     node = rclpy.create_node("layout_test", context=ros_context)
     curves, selected = _plotjuggler()
     got: dict[str, list] = {t: [] for t in selected}
-    types = {mon.resolve_topic_name(M.LAMBDA_MIN_TOPIC): Float64,
-             mon.resolve_topic_name(M.JOINT_MARGINS_TOPIC): JointState,
-             mon.resolve_topic_name(M.GEOMETRY_MARGINS_TOPIC): JointState,
-             mon.resolve_topic_name(M.SCALARS_TOPIC): JointState,
-             M.DIAGNOSTICS_TOPIC: DiagnosticArray}
+    types = {mon.resolve_topic_name(monitor.LAMBDA_MIN_TOPIC): Float64,
+             mon.resolve_topic_name(monitor.JOINT_MARGINS_TOPIC): JointState,
+             mon.resolve_topic_name(monitor.GEOMETRY_MARGINS_TOPIC): JointState,
+             mon.resolve_topic_name(monitor.SCALARS_TOPIC): JointState,
+             monitor.DIAGNOSTICS_TOPIC: DiagnosticArray}
     for topic in selected:  # a topic the node does not publish has no type here: KeyError
         node.create_subscription(types[topic], topic, got[topic].append, 100)
-    pub = node.create_publisher(JointState, M.JOINT_STATES_TOPIC, 10)
+    pub = node.create_publisher(JointState, monitor.JOINT_STATES_TOPIC, 10)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(mon)
     ex.add_node(node)
@@ -137,7 +137,7 @@ def published(ros_context):
 def test_layouts_name_what_the_node_publishes(published):
     curves, selected = _plotjuggler()
     fox = _foxglove()
-    assert set(curves) <= selected and set(fox) <= selected | {M.DIAGNOSTICS_TOPIC}
+    assert set(curves) <= selected and set(fox) <= selected | {monitor.DIAGNOSTICS_TOPIC}
     scalars = f"/{DEFAULT_NODE_NAME}/scalars"
     assert scalars in published  # the box is plotted
     for topic, messages in published.items():
@@ -175,7 +175,7 @@ def test_aggregator_expects_the_node_statuses(published):
     params = doc["analyzers"]["ros__parameters"]
     analyzers = [v for v in params.values() if isinstance(v, dict)]
     assert [a["type"] for a in analyzers] == ["diagnostic_aggregator/GenericAnalyzer"]
-    sent = {s.name for s in published[M.DIAGNOSTICS_TOPIC][-1].status}
+    sent = {s.name for s in published[monitor.DIAGNOSTICS_TOPIC][-1].status}
     assert set(analyzers[0]["expected"]) == sent
     assert all(name.startswith(p) for p in analyzers[0]["remove_prefix"] for name in sent)
 
@@ -188,11 +188,12 @@ def test_node_name_and_namespace_name_the_topics_ros_resolves(ros_context):
     names = gen.Names(gen.elements(), node="arm_monitor", namespace="left")
     files = gen.render(names)
     _, selected = _plotjuggler(files["plotjuggler_monitor.xml"])
-    mon = M.MonitorNode("arm_monitor", context=ros_context, namespace="/left")
+    mon = monitor.MonitorNode("arm_monitor", context=ros_context, namespace="/left")
     try:
-        expected = {mon.resolve_topic_name(t) for t in TICK_TOPICS} | {M.DIAGNOSTICS_TOPIC}
+        expected = {mon.resolve_topic_name(t) for t in TICK_TOPICS} | {monitor.DIAGNOSTICS_TOPIC}
         assert selected == expected
-        assert all(t.startswith("/left/arm_monitor/") for t in expected - {M.DIAGNOSTICS_TOPIC})
+        assert all(t.startswith("/left/arm_monitor/")
+                   for t in expected - {monitor.DIAGNOSTICS_TOPIC})
         fox = json.loads(files["foxglove_monitor.json"])
         paths = {p["value"].partition(".")[0] for c in fox["configById"].values()
                  for p in c.get("paths", [])}

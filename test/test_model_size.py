@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from robots import ARM_NAMES, arm_case, our_chain
 
-from singularity_monitor.core import constants as C
+from singularity_monitor.core import constants
 
 
 def _m(a, b):
@@ -75,7 +75,7 @@ COMBOS = [("spatial", "full"), ("spatial", "rotation"), ("end_effector", "full")
 def test_constants_equal_the_direct_sum(arm: str, reference: str, rows: str) -> None:
     text, base, tip = arm_case(arm)
     chain = our_chain(text, base, tip)
-    consts = C.chain_constants(chain, chain.locations, reference, rows)
+    consts = constants.chain_constants(chain, chain.locations, reference, rows)
     table = consts.elements
     lam = consts.lam_base if reference == "spatial" else consts.lam_tip
     v = np.where(table.rotation, _m(consts.w, lam), consts.tnorm)
@@ -87,7 +87,7 @@ def test_constants_equal_the_direct_sum(arm: str, reference: str, rows: str) -> 
     v1 = np.where(table.rotation, rng.uniform(0.0, 2.0, table.size), 0.0)
     v1[rng.integers(0, table.size)] = np.inf
     for vv in (v1, np.where(table.rotation, np.inf, 1.0)):
-        new = C._second_bounds(table, consts.w, vv, reference, rows, ang=False)
+        new = constants._second_bounds(table, consts.w, vv, reference, rows, ang=False)
         old = direct_second_bounds(table, consts.w, vv, reference, rows, ang=False)
         _same(new[0], old[0])
         _same(new[1], old[1])
@@ -149,7 +149,7 @@ def test_too_many_elements_are_refused_before_the_tables() -> None:
     aug = chain.with_uncertainty_chain("j50")  # 106 joints, 6 of them virtual: still accepted
     assert aug.n == 106
     with pytest.raises(ModelError, match="over the limit"):
-        C.chain_constants(chain, chain.locations + ["base"], "spatial", "full")
+        constants.chain_constants(chain, chain.locations + ["base"], "spatial", "full")
 
 
 def test_analyze_refuses_a_long_chain_in_one_line(tmp_path, capfd) -> None:

@@ -24,7 +24,7 @@ from std_msgs.msg import Float64
 
 from singularity_monitor import resources
 from singularity_monitor.data.bag import BagReader
-from singularity_monitor.live import diagnostics as D
+from singularity_monitor.live import diagnostics
 from singularity_monitor.live.monitor_config import MonitorConfig
 from singularity_monitor.live.monitor_state import MonitorState
 
@@ -222,10 +222,10 @@ def test_state_skips_late_states_but_never_the_newest():
     ref_min = min(ref_state_lambdas(urdf, raws))
     assert state.window.lambda_min == pytest.approx(ref_min, rel=1e-12, abs=1e-15)
     statuses = {s.name.split(": ", 1)[1]: s for s in state.take_statuses(0.0)}
-    lam, inputs = statuses[D.LAMBDA_MIN], statuses[D.INPUTS]
-    assert lam.level >= D.WARN and "15 late states skipped" in lam.message
+    lam, inputs = statuses[diagnostics.LAMBDA_MIN], statuses[diagnostics.INPUTS]
+    assert lam.level >= diagnostics.WARN and "15 late states skipped" in lam.message
     assert lam.value("ticks") == "5" and lam.value("skipped") == "15"
-    assert "data late" in lam.message and lam.value("late_s") == D.fmt(0.9)
+    assert "data late" in lam.message and lam.value("late_s") == diagnostics.fmt(0.9)
     assert inputs.value("skipped") == "15" and "15 joint_states skipped" in inputs.message
 
 

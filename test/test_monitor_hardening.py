@@ -13,7 +13,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
 from singularity_monitor import resources
-from singularity_monitor.live import diagnostics as D
+from singularity_monitor.live import diagnostics
 from singularity_monitor.live.monitor_config import MonitorConfig
 from singularity_monitor.live.monitor_state import MonitorState
 
@@ -46,7 +46,7 @@ def _decode_with_rclpy(raw: bytes):
     return m.name, m.position
 
 
-def _inputs(state: MonitorState) -> D.Status:
+def _inputs(state: MonitorState) -> diagnostics.Status:
     return {s.name: s for s in state.take_statuses(now=0.5)}["singularity_monitor: inputs"]
 
 
@@ -71,7 +71,7 @@ def test_a_huge_name_list_is_refused_without_reading_it(state):
     assert "over the limit" in state.rejected
     assert state.on_raw_joint_state(_msg(PR2, Q_OK), 0.0) is not None  # the good one ticks
     status = _inputs(state)
-    assert status.level == D.WARN and "50 joint_states rejected" in status.message
+    assert status.level == diagnostics.WARN and "50 joint_states rejected" in status.message
     assert "10000 joint names, over the limit of 1024" in status.message
 
 
@@ -96,7 +96,8 @@ def test_a_flood_does_not_delay_a_good_message_through_the_node(ros_context):
             return [s for a in h.diag for s in a.status
                     if s.name == "mon: inputs" and "over the limit" in s.message]
         h.wait(flood_reported, "the flood on the inputs status")
-        assert all(s.level in (bytes([D.WARN]), bytes([D.STALE])) for s in flood_reported())
+        assert all(s.level in (bytes([diagnostics.WARN]), bytes([diagnostics.STALE]))
+                   for s in flood_reported())
     finally:
         h.close()
 
@@ -113,7 +114,7 @@ def test_undecodable_messages_warn_with_the_reason(state, label, raw):
     """Before: no tick, a throttled log line, and the inputs status stayed OK."""
     assert state.on_raw_joint_state(raw, 0.0, fallback=_decode_with_rclpy) is None
     status = _inputs(state)
-    assert status.level == D.WARN, label
+    assert status.level == diagnostics.WARN, label
     assert status.value("undecodable") == "1" or "over the limit" in status.message, label
 
 
@@ -175,7 +176,7 @@ def test_sequence_gaps_of_the_one_publisher_count_as_lost(state):
     for seq in (1, 2, 3, 10, 11):
         state.on_raw_joint_state(_msg(PR2, Q_OK), 0.0, seq=seq)
     status = _inputs(state)
-    assert status.level == D.WARN and status.value("lost") == "6"
+    assert status.level == diagnostics.WARN and status.value("lost") == "6"
     assert "6 joint_states lost" in status.message
 
 
@@ -190,7 +191,7 @@ def test_messages_that_are_no_tick_are_no_gap_in_the_sequence(state):
         state.on_raw_joint_state(raw, 0.0, seq=seq)
     status = _inputs(state)
     assert status.value("lost") == "0" and status.value("no_chain_joint") == "5"
-    assert status.level == D.OK, status.message
+    assert status.level == diagnostics.OK, status.message
     flood = _msg([f"x{i}" for i in range(2000)], [0.0] * 2000)  # refused before decoding
     for seq, raw in ((11, _msg(PR2, Q_OK)), (12, b"\x07\x08\x09"), (13, flood),
                      (14, _msg(["r_gripper_joint"], [0.0])), (15, _msg(PR2, Q_OK))):
@@ -225,9 +226,10 @@ def test_input_lag_warns(state):
     """Before: a message processed a minute after its receipt left the status OK."""
     state.on_raw_joint_state(_msg(PR2, Q_OK), 0.0, lag_s=2.5)
     status = _inputs(state)
-    assert status.level == D.WARN and "processed 2.5 s after it was sent" in status.message
+    assert status.level == diagnostics.WARN
+    assert "processed 2.5 s after it was sent" in status.message
     state.on_raw_joint_state(_msg(PR2, Q_OK), 1.0, lag_s=0.001)
-    assert _inputs(state).level == D.OK
+    assert _inputs(state).level == diagnostics.OK
 
 
 def test_input_lag_ignores_another_hosts_clock_skew():
@@ -262,7 +264,7 @@ def test_positions_far_beyond_the_limits_warn_and_non_physical_ones_are_refused(
     q[3] = 100.0  # the elbow flex joint's limits are about -2.3..0
     assert state.on_raw_joint_state(_msg(PR2, q), 0.0) is not None  # computed, but:
     status = _inputs(state)
-    assert status.level == D.WARN and "l_elbow_flex_joint 100" in status.message
+    assert status.level == diagnostics.WARN and "l_elbow_flex_joint 100" in status.message
     q[3] = 1e300
     assert state.on_raw_joint_state(_msg(PR2, q), 0.0) is None
     assert "non-physical position" in state.rejected and "l_elbow_flex_joint" in state.rejected
@@ -284,7 +286,7 @@ def test_a_kernel_failure_turns_inputs_error(state):
     assert state.set_config(state.config, broken) is None
     assert state.on_raw_joint_state(_msg(PR2, Q_OK), 0.0) is None
     status = _inputs(state)
-    assert status.level == D.ERROR and "without margins" in status.message
+    assert status.level == diagnostics.ERROR and "without margins" in status.message
 
 
 # -- 10, end to end: a stalled monitor process reports what it lost ------------------------
@@ -306,7 +308,7 @@ def test_a_stopped_monitor_reports_loss_and_lag_when_it_resumes(ros_context):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
 
-    from singularity_monitor.ros import qos as Q
+    from singularity_monitor.ros import qos
 
     repo = resources.share_dir()
     env = dict(os.environ, PYTHONPATH=str(repo), PYTHONUNBUFFERED="1")
@@ -320,7 +322,7 @@ def test_a_stopped_monitor_reports_loss_and_lag_when_it_resumes(ros_context):
     inputs: list = []
     node.create_subscription(DiagnosticArray, "/diagnostics", lambda a: inputs.extend(
         s for s in a.status if s.name == "singularity_monitor: inputs"), 100)
-    latched = node.create_publisher(String, "robot_description", Q.ROBOT_DESCRIPTION_QOS)
+    latched = node.create_publisher(String, "robot_description", qos.ROBOT_DESCRIPTION_QOS)
     latched.publish(String(data=resources.pr2_urdf().read_text()))
     js = node.create_publisher(JointState, "joint_states",
                                QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))

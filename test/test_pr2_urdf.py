@@ -7,7 +7,7 @@ import numpy as np
 from robots import PR2_FULL, PinArm, our_chain, pr2_arm_text, random_configurations
 
 from singularity_monitor import resources
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 
 EXPECTED_JOINTS = ["l_shoulder_pan_joint", "l_shoulder_lift_joint", "l_upper_arm_roll_joint",
                    "l_elbow_flex_joint", "l_forearm_roll_joint", "l_wrist_flex_joint",
@@ -32,9 +32,9 @@ def test_left_arm_urdf_equals_the_full_pr2():
     pin = PinArm(full_text, PR2_FULL.base, PR2_FULL.tip, full.names)
     for q in random_configurations(arm, np.random.default_rng(21), 10):
         tip = pin.tip_pose(q)
-        np.testing.assert_allclose(K.forward(arm, q)[2], tip, atol=1e-12)
-        np.testing.assert_allclose(K.forward(full, q)[2], tip, atol=1e-12)
+        np.testing.assert_allclose(kinematics.forward(arm, q)[2], tip, atol=1e-12)
+        np.testing.assert_allclose(kinematics.forward(full, q)[2], tip, atol=1e-12)
         for ref in ("spatial", "end_effector"):
             jac = pin.jacobian(q, ref)
-            np.testing.assert_allclose(K.jacobian(arm, q, ref), jac, atol=1e-12)
-            np.testing.assert_allclose(K.jacobian(full, q, ref), jac, atol=1e-12)
+            np.testing.assert_allclose(kinematics.jacobian(arm, q, ref), jac, atol=1e-12)
+            np.testing.assert_allclose(kinematics.jacobian(full, q, ref), jac, atol=1e-12)

@@ -37,9 +37,9 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from singularity_monitor import resources  # noqa: E402
-from singularity_monitor.live import diagnostics as D  # noqa: E402
+from singularity_monitor.live import diagnostics  # noqa: E402
 from singularity_monitor.live.monitor_state import DEFAULT_NODE_NAME, MonitorConfig, MonitorState  # noqa: E402
-from singularity_monitor.ros import monitor as M  # noqa: E402
+from singularity_monitor.ros import monitor  # noqa: E402
 
 FILES = {"plotjuggler": "plotjuggler_monitor.xml", "foxglove": "foxglove_monitor.json",
          "aggregator": "diagnostic_aggregator.yaml"}
@@ -49,29 +49,31 @@ FILES = {"plotjuggler": "plotjuggler_monitor.xml", "foxglove": "foxglove_monitor
 #: None for a scalar message's field. Each row's plots are side by side: the certified radius
 #: (guaranteed) beside the first-order estimate of the same elements.
 ROWS = [
-    [("lambda_min of J J^T (mixed units)", M.LAMBDA_MIN_TOPIC, "data", None),
-     ("uncertainty box: certified scale s (>= 1: the stated box is certified)", M.SCALARS_TOPIC,
-      "position", "scalar:certified_scale"),
+    [("lambda_min of J J^T (mixed units)", monitor.LAMBDA_MIN_TOPIC, "data", None),
+     ("uncertainty box: certified scale s (>= 1: the stated box is certified)",
+      monitor.SCALARS_TOPIC, "position", "scalar:certified_scale"),
      ("uncertainty box outcome (0 certified, 1 not certified, 2 unsafe: inside D)",
-      M.SCALARS_TOPIC, "position", "scalar:box_outcome")],
-    [("joint certified radius, guaranteed [rad; m for prismatic]", M.JOINT_MARGINS_TOPIC,
+      monitor.SCALARS_TOPIC, "position", "scalar:box_outcome")],
+    [("joint certified radius, guaranteed [rad; m for prismatic]", monitor.JOINT_MARGINS_TOPIC,
       "effort", "joints"),
-     ("joint margins, first-order estimate (eq. 9, not a guarantee)", M.JOINT_MARGINS_TOPIC,
+     ("joint margins, first-order estimate (eq. 9, not a guarantee)", monitor.JOINT_MARGINS_TOPIC,
       "position", "joints")],
-    [("geometry certified radius, translations, guaranteed [m]", M.GEOMETRY_MARGINS_TOPIC,
+    [("geometry certified radius, translations, guaranteed [m]", monitor.GEOMETRY_MARGINS_TOPIC,
       "effort", "translations"),
      ("geometry margins, translations, first-order estimate (eq. 14) [m]",
-      M.GEOMETRY_MARGINS_TOPIC, "position", "translations")],
-    [("geometry certified radius, rotations, guaranteed [rad]", M.GEOMETRY_MARGINS_TOPIC,
+      monitor.GEOMETRY_MARGINS_TOPIC, "position", "translations")],
+    [("geometry certified radius, rotations, guaranteed [rad]", monitor.GEOMETRY_MARGINS_TOPIC,
       "effort", "rotations"),
      ("geometry margins, rotations, first-order estimate (eq. 14) [rad]",
-      M.GEOMETRY_MARGINS_TOPIC, "position", "rotations")],
-    [("dlambda/dtheta", M.JOINT_MARGINS_TOPIC, "velocity", "joints")],
+      monitor.GEOMETRY_MARGINS_TOPIC, "position", "rotations")],
+    [("dlambda/dtheta", monitor.JOINT_MARGINS_TOPIC, "velocity", "joints")],
 ]
 PLOTS = [plot for row in ROWS for plot in row]
 #: the statuses the node publishes on /diagnostics: "<node name>: <task>".
-TASKS = [D.LAMBDA_MIN, D.JOINT_MARGINS, D.GEOMETRY_MARGINS, D.UNCERTAINTY_BOX, D.INPUTS]
-HEADER_STAMPED = {M.JOINT_MARGINS_TOPIC, M.GEOMETRY_MARGINS_TOPIC, M.SCALARS_TOPIC}
+TASKS = [diagnostics.LAMBDA_MIN, diagnostics.JOINT_MARGINS, diagnostics.GEOMETRY_MARGINS,
+         diagnostics.UNCERTAINTY_BOX, diagnostics.INPUTS]
+HEADER_STAMPED = {monitor.JOINT_MARGINS_TOPIC, monitor.GEOMETRY_MARGINS_TOPIC,
+                  monitor.SCALARS_TOPIC}
 COLORS = ["#1f77b4", "#d62728", "#1ac938", "#ff7f0e", "#f14cc1", "#9467bd", "#17becf",
           "#bcbd22"]
 
@@ -197,7 +199,7 @@ def plotjuggler(names: Names) -> str:
               " <use_relative_time_offset enabled=\"1\"/>", " <Plugins>",
               '  <plugin ID="ROS2 Topic Subscriber">', "   <selected_topics>"]
     topics = sorted({names.resolve(plot[1]) for plot in PLOTS}
-                    | {names.resolve(M.DIAGNOSTICS_TOPIC)})
+                    | {names.resolve(monitor.DIAGNOSTICS_TOPIC)})
     lines += [f"    <topic name={quoteattr(t)}/>" for t in topics]
     lines += ["   </selected_topics>", "  </plugin>", " </Plugins>",
               ' <previouslyLoaded_Streamer name="ROS2 Topic Subscriber"/>', "</root>", ""]
@@ -225,7 +227,7 @@ def foxglove(names: Names) -> str:
         for panel in reversed(panels[:-1]):  # side by side: certified | first-order
             row_layout = {"first": panel, "second": row_layout, "direction": "row"}
         row_layouts.append(row_layout)
-    config["DiagnosticSummary!sm"] = {"topicToRender": names.resolve(M.DIAGNOSTICS_TOPIC),
+    config["DiagnosticSummary!sm"] = {"topicToRender": names.resolve(monitor.DIAGNOSTICS_TOPIC),
                                       "minLevel": 0, "pinnedIds": [], "hardwareIdFilter": ""}
     layout: object = "DiagnosticSummary!sm"
     for row_layout in reversed(row_layouts):  # the rows in a column above the diagnostics
@@ -236,7 +238,7 @@ def foxglove(names: Names) -> str:
 
 
 def aggregator(node: str = DEFAULT_NODE_NAME) -> str:
-    statuses = [D.status_name(node, task) for task in TASKS]
+    statuses = [diagnostics.status_name(node, task) for task in TASKS]
     doc = {"analyzers": {"ros__parameters": {"path": "Aggregation", node: {
         "type": "diagnostic_aggregator/GenericAnalyzer",
         "path": "Singularity monitor",
