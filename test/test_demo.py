@@ -192,3 +192,20 @@ def test_demo_on_another_arm_then_replay_with_no_flags(tmp_path):
     pin = PinArm(text, base, tip, names)
     lam = min(pin_lambda_min(pin, q, "spatial", [0, 1, 2, 3, 4, 5]) for q in qs)
     assert s["lambda_min"]["min"] == np.float64(lam) or abs(s["lambda_min"]["min"] - lam) < 1e-12
+
+
+def test_demo_stopped_at_start_takes_no_step(tmp_path):
+    """A stop already set when the demo starts (Ctrl-C during start-up) takes no step and ends
+    the run as at its end: a result with no tick and no bottleneck, the bag finalised (the
+    split run_demo's result step without ticks)."""
+    from singularity_monitor.ros.demo import run_demo
+    from singularity_monitor.ros.spin import StopRequest
+
+    stop = StopRequest()  # not installed: set as its handler sets it on SIGINT
+    stop.signal = "SIGINT"
+    stop.event.set()
+    result = run_demo(tmp_path / "demo", period_fraction=0.1, stop=stop)
+    assert result.interrupted == "SIGINT"
+    assert result.ticks == 0 and result.steps == 0
+    assert result.bottleneck_joint is None and result.bottleneck_virtual is None
+    assert (tmp_path / "demo" / "metadata.yaml").is_file()
