@@ -18,10 +18,10 @@ import math
 from collections.abc import Sequence
 from typing import BinaryIO
 
-import numba as nb
 import numpy as np
 
 from singularity_monitor.data.background import BackgroundWriter
+from singularity_monitor.data.typed_jit import njit
 
 __all__ = ["CsvWriter", "format_rows", "header_line", "write_rows", "SIGNIFICANT_DIGITS"]
 
@@ -33,7 +33,7 @@ _PAIRS = np.frombuffer("".join(f"{k:02d}" for k in range(100)).encode(), dtype=n
 _POW10 = np.array([float(f"1e{k}") for k in range(-330, 309)])  # correctly rounded
 
 
-@nb.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _decompose(x: float) -> tuple[np.int64, int]:
     """|x| (finite, > 0) -> (10-digit integer r, decimal exponent e): |x| ~ r * 10**(e - 9).
     Scalars only (no arrays cross the call: no reference counting in the inner loop)."""
@@ -46,7 +46,7 @@ def _decompose(x: float) -> tuple[np.int64, int]:
     return r, e + shift
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _round10(x: float, e: int) -> tuple[np.int64, int]:
     """x > 0 and its decimal exponent, exact or one too low -> (10-digit r, exponent e)."""
     if x >= _POW10[e + 331]:
@@ -73,7 +73,7 @@ _E10 = np.array([int(math.floor((k - 1023) * 0.30102999566398120)) for k in rang
                 dtype=np.int64)
 
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _put_uint(out: np.ndarray, p: int, v: np.uint64) -> int:
     """Decimal digits of v (uint64) at out[p:], returns the new p."""
     n = 1
@@ -88,7 +88,7 @@ def _put_uint(out: np.ndarray, p: int, v: np.uint64) -> int:
     return p + n
 
 
-@nb.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _format(ints: np.ndarray, floats: np.ndarray, out: np.ndarray) -> int:
     """CSV text of the rows into ``out`` (large enough for the widest rows); returns its length.
     Floats: same digits as :func:`_decompose` (the 10-digit rounding), the normal-range exponent

@@ -32,9 +32,9 @@ import struct
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-import numba as nb
 import numpy as np
 
+from singularity_monitor.data.typed_jit import njit
 from singularity_monitor.errors import JointStateError
 
 if TYPE_CHECKING:
@@ -157,8 +157,8 @@ def decode(data: bytes, cache: NameCache) -> tuple[int, int, bytes]:
     return lid, sec * 1_000_000_000 + nsec, data[q:q + 8 * count]
 
 
-@nb.njit(cache=True, nogil=True)
-def _tail_fits(buf: np.ndarray, q: int | np.int64, end: int) -> bool:
+@njit(cache=True, nogil=True)
+def _tail_fits(buf: np.ndarray | bytes, q: int | np.int64, end: int) -> bool:
     """The velocity and effort sequences after the positions (offset q) fit before ``end``:
     the message is whole, as a strict CDR reader (rclpy's) requires."""
     for _ in range(2):
@@ -194,7 +194,7 @@ def read_stamp(data: bytes) -> tuple[int, int]:
     return sec, nsec
 
 
-@nb.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _decode_kernel(buf: np.ndarray, offset: np.ndarray, length: np.ndarray, keys: np.ndarray,
                    key_start: np.ndarray, key_len: np.ndarray, key_lid: np.ndarray,
                    lids: np.ndarray, stamps: np.ndarray, counts: np.ndarray, flat: np.ndarray

@@ -33,10 +33,10 @@ from collections import Counter
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
 from singularity_monitor.data.joint_state_cdr import DECODE_ERRORS, NameCache, decode
+from singularity_monitor.data.typed_jit import njit
 
 __all__ = ["INCOMPLETE", "MALFORMED", "NONFINITE", "NO_CHAIN_JOINT", "STATUS_NAMES", "TICK",
            "JointStateMerger", "Skipped", "merge_joint_states", "warm_up"]
@@ -53,7 +53,7 @@ NAMES_REPORTED = 256
 # Merging by name (compiled: the per-message work of a block runs in one call)
 # --------------------------------------------------------------------------------------------
 
-@nb.njit(cache=True)
+@njit(cache=True)
 def _merge_kernel(lids: np.ndarray, starts: np.ndarray, counts: np.ndarray, flat: np.ndarray,
                   maps: np.ndarray, map_start: np.ndarray, map_len: np.ndarray,
                   state: np.ndarray, known: np.ndarray, n_known: np.ndarray, out_q: np.ndarray,

@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba as nb
 import numpy as np
 
 from singularity_monitor.data.loss import SequenceGaps
+from singularity_monitor.data.typed_jit import njit
 from singularity_monitor.live.text import clean
 
 __all__ = ["InputHealth", "InputLag", "MAX_REASONS"]
@@ -25,8 +25,8 @@ __all__ = ["InputHealth", "InputLag", "MAX_REASONS"]
 MAX_REASONS = 8
 
 
-@nb.njit(cache=True, nogil=True)
-def _widen(q, lo, hi):
+@njit(cache=True, nogil=True)
+def _widen(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
     """Fold a configuration into the window's per-joint range (lo, hi)."""
     for k in range(q.shape[0]):
         if q[k] < lo[k]:

@@ -3,13 +3,14 @@ bag writers do not pay for numba): the records of a decompressed MCAP chunk foun
 instead of one Python object per message."""
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
+
+from singularity_monitor.data.typed_jit import njit
 
 MESSAGE, SCHEMA, CHANNEL = 0x05, 0x03, 0x04
 
 
-@nb.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def scan_records(buf: np.ndarray, opcode: np.ndarray, start: np.ndarray, length: np.ndarray,
                  channel: np.ndarray, log_time: np.ndarray) -> int:
     """Records of a chunk's uncompressed data ``buf`` (uint8): per record opcode, body start and
@@ -45,7 +46,7 @@ def scan_records(buf: np.ndarray, opcode: np.ndarray, start: np.ndarray, length:
     return k
 
 
-@nb.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def gather(buf: np.ndarray, offset: np.ndarray, length: np.ndarray, out: np.ndarray
            ) -> np.ndarray:
     """Copies the byte ranges ``buf[offset[i]:offset[i] + length[i]]`` back to back into
