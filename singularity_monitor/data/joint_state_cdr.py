@@ -30,11 +30,15 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-import numba as nb
 import numpy as np
 
+from singularity_monitor.data.typed_jit import njit
 from singularity_monitor.errors import JointStateError
+
+if TYPE_CHECKING:
+    from singularity_monitor.data.bag.batch import MessageBatch
 
 __all__ = ["BatchDecoder", "DECODE_ERRORS", "Decoded", "MAX_NAMES", "NameCache", "NoWantedName",
            "TooManyNames", "decode", "decode_joint_state", "parse_names", "read_stamp"]
@@ -136,10 +140,11 @@ def decode(data: bytes, cache: NameCache) -> tuple[int, int, bytes]:
                 raise NoWantedName("names none of the wanted joints")
         names, q = parse_names(data, p)
         key = data[p:q]
-        lid = cache.ids.get(key)
-        if lid is None:
-            lid = cache.add(names)
-            cache.ids[key] = lid
+        known_lid = cache.ids.get(key)
+        if known_lid is None:
+            known_lid = cache.add(names)
+            cache.ids[key] = known_lid
+        lid = known_lid
         cache.last, cache.last_id = key, lid
     count = _U32.unpack_from(data, q)[0]
     q += 4
@@ -152,8 +157,8 @@ def decode(data: bytes, cache: NameCache) -> tuple[int, int, bytes]:
     return lid, sec * 1_000_000_000 + nsec, data[q:q + 8 * count]
 
 
-@nb.njit(cache=True, nogil=True)
-def _tail_fits(buf, q, end):
+@njit(cache=True, nogil=True)
+def _tail_fits(buf: np.ndarray | bytes, q: int | np.int64, end: int) -> bool:
     """The velocity and effort sequences after the positions (offset q) fit before ``end``:
     the message is whole, as a strict CDR reader (rclpy's) requires."""
     for _ in range(2):
@@ -189,16 +194,18 @@ def read_stamp(data: bytes) -> tuple[int, int]:
     return sec, nsec
 
 
-@nb.njit(cache=True, nogil=True)
-def _decode_kernel(buf, offset, length, keys, key_start, key_len, key_lid, lids, stamps, counts,
-                   flat):
+@njit(cache=True, nogil=True)
+def _decode_kernel(buf: np.ndarray, offset: np.ndarray, length: np.ndarray, keys: np.ndarray,
+                   key_start: np.ndarray, key_len: np.ndarray, key_lid: np.ndarray,
+                   lids: np.ndarray, stamps: np.ndarray, counts: np.ndarray, flat: np.ndarray
+                   ) -> np.int64:
     """:func:`decode` of many messages (byte ranges of ``buf``) whose name list is one of the
     known ones (``keys``: the names-region bytes of each, back to back). Writes name list id,
     stamp, position count and the positions (back to back in ``flat``); a message that does not
     match a known name list or is odd in any way gets lid -2 (decoded in Python instead).
     Returns the number of positions written."""
     flat_u = flat.view(np.uint64)
-    w = 0
+    w = np.int64(0)  # numba types it int64 either way; spelled out so mypy agrees
     last = 0
     nk = key_len.shape[0]
     for i in range(offset.shape[0]):
@@ -267,7 +274,8 @@ class Decoded:
 
     __slots__ = ("log", "stamp", "lid", "count", "flat")
 
-    def __init__(self, log, stamp, lid, count, flat):
+    def __init__(self, log: np.ndarray, stamp: np.ndarray, lid: np.ndarray, count: np.ndarray,
+                 flat: np.ndarray) -> None:
         self.log, self.stamp, self.lid, self.count, self.flat = log, stamp, lid, count, flat
 
     def __len__(self) -> int:
@@ -281,7 +289,8 @@ class Decoded:
                         self.flat[f:]))
 
     @staticmethod
-    def of(logs, stamps, lids, raws) -> Decoded:
+    def of(logs: Sequence[int], stamps: Sequence[int], lids: Sequence[int],
+           raws: Sequence[bytes]) -> Decoded:
         return Decoded(np.array(logs, dtype=np.int64), np.array(stamps, dtype=np.int64),
                        np.array(lids, dtype=np.int64),
                        np.array([len(r) >> 3 for r in raws], dtype=np.int64),
@@ -321,7 +330,7 @@ class BatchDecoder:
         self.key_lid = np.array([ids[k] for k in keys], dtype=np.int64)
         self.nkeys = len(keys)
 
-    def decode(self, batch, a: int, b: int) -> Decoded:
+    def decode(self, batch: MessageBatch, a: int, b: int) -> Decoded:
         self._keys()
         n = b - a
         off, ln = batch.offset[a:b], batch.length[a:b]
@@ -337,16 +346,16 @@ class BatchDecoder:
             return Decoded(log, stamps, lids, counts, flat[:w])
         starts = np.zeros(n, dtype=np.int64)
         np.cumsum(counts[:-1], out=starts[1:])
-        raws = [None] * n
+        raws: list[np.ndarray | None] = [None] * n
         for i in odd.tolist():
             try:
                 lids[i], stamps[i], raw = decode(batch.data(a + i), self.cache)
             except DECODE_ERRORS:
                 lids[i], stamps[i], raw = -1, 0, b""
-            raws[i] = np.frombuffer(raw, dtype="<f8")
-            counts[i] = raws[i].shape[0]
-        for i in range(n):
-            if raws[i] is None:
-                raws[i] = flat[starts[i]:starts[i] + counts[i]]
+            odd_raw = np.frombuffer(raw, dtype="<f8")
+            raws[i] = odd_raw
+            counts[i] = odd_raw.shape[0]
+        pieces = [flat[starts[i]:starts[i] + counts[i]] if piece is None else piece
+                  for i, piece in enumerate(raws)]
         self._keys()
-        return Decoded(log, stamps, lids, counts, np.concatenate(raws) if n else np.zeros(0))
+        return Decoded(log, stamps, lids, counts, np.concatenate(pieces) if n else np.zeros(0))

@@ -29,13 +29,14 @@ bounded (``max_lists``), and so are the sets of names reported as seen or ignore
 from __future__ import annotations
 
 import array
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
 from singularity_monitor.data.joint_state_cdr import DECODE_ERRORS, NameCache, decode
+from singularity_monitor.data.typed_jit import njit
 
 __all__ = ["INCOMPLETE", "MALFORMED", "NONFINITE", "NO_CHAIN_JOINT", "STATUS_NAMES", "TICK",
            "JointStateMerger", "Skipped", "merge_joint_states", "warm_up"]
@@ -52,9 +53,11 @@ NAMES_REPORTED = 256
 # Merging by name (compiled: the per-message work of a block runs in one call)
 # --------------------------------------------------------------------------------------------
 
-@nb.njit(cache=True)
-def _merge_kernel(lids, starts, counts, flat, maps, map_start, map_len, state, known, n_known,
-                  out_q, status):
+@njit(cache=True)
+def _merge_kernel(lids: np.ndarray, starts: np.ndarray, counts: np.ndarray, flat: np.ndarray,
+                  maps: np.ndarray, map_start: np.ndarray, map_len: np.ndarray,
+                  state: np.ndarray, known: np.ndarray, n_known: np.ndarray, out_q: np.ndarray,
+                  status: np.ndarray) -> int:
     """Merge a block of messages. Message i names list ``lids[i]`` whose map to chain joints
     is ``maps[map_start[lid]:map_start[lid] + map_len[lid]]`` (-1: not a chain joint; map_len
     -1 marks a list that is malformed by itself); its positions are
@@ -119,14 +122,14 @@ class _BoundedNames:
     def __contains__(self, name: str) -> bool:
         return name in self.names
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[str]:
         return iter(self.names)
 
     def __len__(self) -> int:
         return len(self.names)
 
 
-def _as_float64(positions) -> np.ndarray:
+def _as_float64(positions: Sequence[float] | np.ndarray | array.array) -> np.ndarray:
     if type(positions) is np.ndarray and positions.dtype == np.float64 and positions.ndim == 1:
         return positions
     if isinstance(positions, array.array) and positions.typecode == "d":
@@ -251,7 +254,8 @@ class JointStateMerger:
         return out[:rows], status
 
     # -- one message (monitor) ---------------------------------------------------------------
-    def merge_one(self, names: Sequence[str], positions) -> tuple[int, str | None]:
+    def merge_one(self, names: Sequence[str], positions: Sequence[float] | np.ndarray
+                  ) -> tuple[int, str | None]:
         """Merge one message: (status, reason). ``reason`` is None unless the message is
         rejected (MALFORMED, NONFINITE): then it says why, e.g. "2 names but 3 positions".
         ``positions``: a float64 numpy array, an ``array.array('d')`` (rclpy) or a sequence.
@@ -261,11 +265,12 @@ class JointStateMerger:
         else:
             if type(names) is not tuple:
                 names = tuple(names)
-            lid = self.cache.by_names.get(names)
-            if lid is None:
+            known_lid = self.cache.by_names.get(names)
+            if known_lid is None:
                 if self.max_lists is not None and len(self.cache.names) >= self.max_lists:
                     self.reset_names()
-                lid = self.cache.add(names)
+                known_lid = self.cache.add(names)
+            lid = known_lid
             if lid >= self._n_maps:
                 self._sync_maps()
             self._last_names, self._last_lid = names, lid
@@ -292,8 +297,7 @@ class JointStateMerger:
             return "empty message (no joint names)"
         if len(names) != pos.shape[0]:
             return f"{len(names)} names but {pos.shape[0]} positions"
-        seen: set[str] = set()
-        dup = sorted({n for n in names if n in seen or seen.add(n)})
+        dup = sorted(n for n, count in Counter(names).items() if count > 1)
         if dup:
             return f"duplicate joint name(s) {', '.join(dup)}"
         return "malformed message"
