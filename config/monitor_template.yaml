@@ -52,5 +52,17 @@
     # flood, an overload, a stall); by the local clock only, so another host's clock skew is no
     # lag
     input_lag_warning: 0.1
+    # s: the joint_states thread sleeps this long between wake-ups and then evaluates every
+    # message that arrived meanwhile in one batch (each is still a tick); a tick's outputs are up
+    # to this much later; 0: wake on every message
+    tick_period: 0.01
+    # per-tick topics (~/lambda_min, ~/joint_margins, ~/geometry_margins, ~/scalars): 'newest'
+    # publishes the newest tick of each wake-up (at most 1/tick_period per second), 'every'
+    # publishes every tick
+    tick_topics: "newest"
+    # s: a complete joint_states state received this long (plus tick_period) before its wake-up is
+    # not evaluated when a newer one of the same wake-up is (counted as skipped in the inputs and
+    # lambda_min statuses): the newest pose first when the node cannot keep up
+    skip_backlog: 0.25
     # rad or m: inputs WARN when a position is beyond its URDF limit by more than this
     limit_tolerance: 0.05

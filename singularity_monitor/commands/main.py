@@ -61,10 +61,10 @@ def build_parser(prog: str = MODULE_PROG, console: str | None = None) -> argpars
     sub.required = True
     for name, help_text in COMMANDS.items():
         module = importlib.import_module(f"singularity_monitor.commands.{name.replace('-', '_')}")
-        extra = {"prog": prog} if name == console else {}
-        cmd = sub.add_parser(name, help=help_text,
+        cmd = sub.add_parser(name, help=help_text,  # prog=None: argparse's default name
                              description=_doc_pointers((module.__doc__ or help_text).strip()),
-                             formatter_class=argparse.RawDescriptionHelpFormatter, **extra)
+                             formatter_class=argparse.RawDescriptionHelpFormatter,
+                             prog=prog if name == console else None)
         module.add_arguments(cmd)
         for action in cmd._actions:  # pointers in option help resolve too
             if action.help:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -121,7 +122,7 @@ def _run_jobs(names: list[str], at_once: int) -> str | None:
     while pending or running:
         while pending and len(running) < at_once:
             name = pending.pop(0)
-            err = tempfile.TemporaryFile("w+")  # a file, not a pipe: it never fills and blocks
+            err: IO[str] = tempfile.TemporaryFile("w+")  # a file, not a pipe: never fills
             proc = subprocess.Popen([sys.executable, "-m", "singularity_monitor", "warm-up",
                                      "--job", name], stdout=subprocess.DEVNULL, stderr=err)
             running[proc.pid] = (name, proc, err)
@@ -144,7 +145,7 @@ def _run_jobs(names: list[str], at_once: int) -> str | None:
     return None
 
 
-def _wait_any(pids: list[int]) -> tuple[int, int, os.struct_rusage] | None:
+def _wait_any(pids: list[int]) -> tuple[int, int, resource.struct_rusage] | None:
     """The first of our children to end (pid, status, its resource usage), or None after a
     short wait. Only these pids are waited for: a caller's other children stay its own."""
     for pid in pids:

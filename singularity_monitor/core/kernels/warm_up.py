@@ -9,7 +9,7 @@ from singularity_monitor.core.kernels.common import BOX_OK
 from singularity_monitor.core.kernels.exact_margins import exact_kernel
 from singularity_monitor.core.kernels.radii import pack_certified
 from singularity_monitor.core.kernels.tick import tick_batch_kernel, tick_kernel
-from singularity_monitor.core.kernels.witness import witness_kernel
+from singularity_monitor.core.kernels.witness import aug_lambda, witness_kernel
 
 
 def warm_up() -> None:
@@ -43,3 +43,6 @@ def warm_up() -> None:
     cols = np.arange(2, dtype=np.int64)
     witness_kernel(q, cols, cols, twists, frames0, tip0, prismatic, real, rows, 0, 0.01,
                    np.full(2, 0.1), np.ones(2), 2, np.empty(2))
+    # and the unsafe-scale search's re-evaluation along the witness's ray (CertifiedModel)
+    aug_lambda(q, twists, frames0, tip0, prismatic, real, rows, 0, 0.01, np.empty(3),
+               np.empty(2), np.empty(2))
