@@ -55,7 +55,19 @@ def _fmt(value, field: str = "") -> str:
         return "yes" if value else "no"
     if math.isinf(value):
         return "not reached" if field == "exact" else "unbounded"
+    label = _nan_label(field)
+    if math.isnan(value) and label is not None:  # e.g. an undecided exact margin: its own word
+        return label
     return f"{value:.6g}"
+
+
+def _nan_label(field: str) -> str | None:
+    from singularity_monitor.core import schema
+
+    try:
+        return schema.field(field).nan_label
+    except KeyError:
+        return None
 
 
 def format_table(result) -> str:

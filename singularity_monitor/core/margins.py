@@ -192,11 +192,12 @@ class Margins(_Result):
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON shape of `analyze --json`: the tick fields, then per joint and per virtual
-        joint every element field (unbounded: null)."""
+        joint every element field (unbounded: null; a NaN: the field's nan_label, e.g. an
+        exact margin the search could not decide is "unresolved")."""
         model = self.model
         out: dict[str, Any] = {}
         for f in model.tick_fields:
-            out[f.name] = S.json_value(self.values[f.name])
+            out[f.name] = S.json_value(self.values[f.name], f.nan_label)
         out.update(lambda_0=self.lambda_0, singular=self.singular,
                    eigenvalues=[float(v) for v in self.eigenvalues])
         efields = model.element_fields
@@ -204,7 +205,8 @@ class Margins(_Result):
         for k, e in enumerate(model.elements):
             entry: dict[str, Any] = {"name": e.key} if not e.is_virtual else \
                 {"after": e.location, "axis": e.axis}
-            entry.update({f.name: S.json_value(self.values[f.name][k]) for f in efields})
+            entry.update({f.name: S.json_value(self.values[f.name][k], f.nan_label)
+                          for f in efields})
             entry["unit"] = e.unit
             if e.is_virtual:
                 entry["affects_jacobian"] = e.affects_jacobian

@@ -75,7 +75,9 @@ class OutputField:
     (``min`` keeps dips, ``absmax`` the value of largest magnitude, ``max`` any true flag).
     ``needs``: ``certified`` (a chain of real joints: every model the commands and nodes
     build) or ``exact`` (exact margins asked for: MarginSettings.exact, ~1 ms per tick);
-    the model leaves the field out otherwise.
+    the model leaves the field out otherwise. ``nan_label``: what a NaN value of the field
+    means, written in its place where a number cannot show it (JSON, the analyze table), so
+    that it is never read as null = unbounded; None when the field has no such value.
     """
 
     name: str
@@ -90,6 +92,7 @@ class OutputField:
     summary: bool = False
     reduce: str = "min"
     needs: str | None = None
+    nan_label: str | None = None
 
     @property
     def length_power(self) -> int:
@@ -181,10 +184,13 @@ FIELDS: tuple[OutputField, ...] = (
         needs="certified"),
     OutputField(
         "exact", Scope.ELEMENT, "exact margin: the smallest |delta| at which lambda_min "
-        "reaches lambda_0 moving this error alone (docs/derivation.md §1, polished to 1e-10), "
-        "searched within ±pi rad or ±translation_range m; inf when not reached within the "
-        "range, 0 inside the region", "{unit}", lambda raw: _present(raw.exact, "exact"),
-        label="exact margin", status_key="exact/{key}", summary=True, reduce="min", needs="exact"),
+        "reaches lambda_0 moving this error alone (docs/derivation.md §1: the first root of a "
+        "degree-4 polynomial with a certified enclosure, docs/certified.md), searched within "
+        "±pi rad or ±translation_range m; inf when not reached within the range, 0 inside the "
+        "region, NaN (\"unresolved\" in JSON and tables) when the search could not decide",
+        "{unit}", lambda raw: _present(raw.exact, "exact"), label="exact margin",
+        status_key="exact/{key}", summary=True, reduce="min", needs="exact",
+        nan_label="unresolved"),
 )
 
 
@@ -261,9 +267,12 @@ def table(cols: Sequence[Column], values: dict[str, np.ndarray]) -> np.ndarray:
     return out
 
 
-def json_value(value: Any) -> Any:
-    """A field value for JSON: booleans stay, non-finite floats (unbounded) become null."""
+def json_value(value: Any, nan_label: str | None = None) -> Any:
+    """A field value for JSON: booleans stay, infinite floats (unbounded) become null, a NaN
+    becomes the field's ``nan_label`` (e.g. "unresolved") where it has one, else null."""
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     v = float(value)
+    if math.isnan(v) and nan_label is not None:
+        return nan_label
     return v if math.isfinite(v) else None
