@@ -80,7 +80,7 @@ def test_jazzy_requirements_match_the_pins():
 APT_PYTHON = {"python3-numpy": "numpy", "python3-scipy": "scipy", "python3-yaml": "pyyaml",
               "python3-matplotlib": "matplotlib", "python3-numba": "numba",
               "python3-jinja2": "jinja2", "python3-joblib": "joblib",
-              "python3-setuptools": "setuptools"}
+              "python3-setuptools": "setuptools", "xacro": "xacro"}
 #: only the tests, benchmarks and lint use these (requirements-dev.txt)
 DEV_ONLY = ("pytest", "pinocchio", "example_robot_data", "yourdfpy", "roboticstoolbox",
             "colcon_core", "ruff", "mypy")

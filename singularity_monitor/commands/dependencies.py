@@ -16,6 +16,8 @@ DEPENDENCIES: dict[str, tuple[str, str | None]] = {
     "scipy": ("scipy", "python3-scipy"),
     "yaml": ("pyyaml", "python3-yaml"),
     "matplotlib": ("matplotlib", "python3-matplotlib"),
+    "jinja2": ("jinja2", "python3-jinja2"),
+    "xacro": ("xacro", "xacro"),  # the ROS package (ros-jazzy-xacro) on Jazzy, the wheel here
     "numba": ("numba", None),
     "osqp": ("osqp", None),
     "mcap": ("mcap", None),

@@ -185,6 +185,19 @@ def _reindex_last(fd: int, scan: DataScan) -> None:
     scan.reindex_last = False
 
 
+def _drop_last(fd: int, scan: DataScan) -> None:
+    """No room even for the last chunk's message index (the reserve covers it once the first
+    chunk is written): keep the chunk and list it in the summary without one, as before the
+    index was rebuilt - the mcap library and this package read it, rosbags does not - rather
+    than lose its messages. The partial index records are cut off."""
+    chunk = scan.chunks[-1]
+    scan.end = chunk.chunk_start_offset + chunk.chunk_length
+    os.ftruncate(fd, scan.end)
+    chunk.message_index_offsets = {}
+    chunk.message_index_length = 0
+    scan.reindex_last = False
+
+
 def _write_all(fd: int, data: bytes, offset: int) -> int:
     view = memoryview(data)
     while view:
@@ -205,7 +218,10 @@ def finish_file(fd: int, limit: int, schemas: list[Schema], channels: list[Chann
     os.ftruncate(fd, scan.end)
     try:
         if scan.reindex_last:
-            _reindex_last(fd, scan)
+            try:
+                _reindex_last(fd, scan)
+            except OSError:
+                _drop_last(fd, scan)
         pos = scan.end
         b = RecordBuilder()
         if metadata is not None:

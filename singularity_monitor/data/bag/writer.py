@@ -54,10 +54,11 @@ FSYNC_POLICIES = ("none", "chunk", "close")
 RESERVE_BASE = 64 * 1024
 RESERVE_PER_CHUNK = 320
 RESERVE_PER_TOPIC = 8 * 1024
-#: Smallest MCAP message record (opcode, length, channel id, sequence, two stamps) and the size
-#: of a message index entry: the open chunk's message index needs at most
-#: chunk_size / MESSAGE_RECORD_MIN entries, which the reserve holds too, so that a chunk whose
-#: index the full disk cut off gets it rewritten (finish.py) and indexed readers see it.
+#: Bytes of an MCAP message record besides its data (opcode, length, channel id, sequence, two
+#: stamps) and of a message index entry: a chunk of messages of at least r bytes holds at most
+#: chunk_size / r of them, and the reserve holds room for that many entries (r: the smallest
+#: message written so far), so that a chunk whose index the full disk cut off gets it rewritten
+#: (finish.py) and indexed readers see it.
 MESSAGE_RECORD_MIN = 31
 INDEX_ENTRY = 16
 
@@ -179,7 +180,8 @@ class BagWriter:
         self.failure: str | None = None     # why writing stopped early, one line
         self.dropped = 0                       # write() calls refused after a failure
         self._chunks = 0
-        self._index_reserve = INDEX_ENTRY * (chunk_size // MESSAGE_RECORD_MIN + 1)
+        self._chunk_size = chunk_size
+        self._smallest = 0  # bytes of the smallest message record written (0: none yet)
         self._reserve = _Reserve(self.directory / f".{self.file_name}.reserve")
         if reserve and not self._reserve.ensure(self._reserve_needed()):
             self._reserve.release()
@@ -266,6 +268,9 @@ class BagWriter:
             except OSError as exc:
                 self._fail_locked(exc, "writing")
             t.count += 1
+            size = MESSAGE_RECORD_MIN + len(data)
+            if not self._smallest or size < self._smallest:
+                self._smallest = size
             self._start = log_time_ns if self._start is None else min(self._start, log_time_ns)
             self._end = log_time_ns if self._end is None else max(self._end, log_time_ns)
             if self._file.pos != before:          # the size limit closed a chunk
@@ -373,7 +378,8 @@ class BagWriter:
             self._chunk_written_locked()
 
     def _reserve_needed(self) -> int:
-        return RESERVE_BASE + self._index_reserve \
+        index = INDEX_ENTRY * (self._chunk_size // self._smallest + 1) if self._smallest else 0
+        return RESERVE_BASE + index \
             + RESERVE_PER_TOPIC * len(getattr(self, "_topics", {})) \
             + RESERVE_PER_CHUNK * self._chunks
 
