@@ -94,14 +94,20 @@ def _norm(name: str) -> str:
 
 
 def _requirements(name: str) -> set[str]:
-    """The distributions a requirements file names (its -r includes followed)."""
+    """The distributions a requirements file names for this Python (its -r includes followed;
+    a line whose environment marker does not hold here, e.g. python_version < "3.12", is left
+    out)."""
+    from packaging.requirements import Requirement
+
     out = set()
     for line in (REPO / name).read_text().splitlines():
         line = line.split("#", 1)[0].strip()
         if line.startswith("-r "):
             out |= _requirements(line[3:].strip())
         elif line:
-            out.add(_norm(re.split(r"[\[=<>; ]", line, maxsplit=1)[0]))
+            req = Requirement(line)
+            if req.marker is None or req.marker.evaluate():
+                out.add(_norm(req.name))
     return out
 
 
