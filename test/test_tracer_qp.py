@@ -219,3 +219,49 @@ def test_default_curve_on_another_arm_is_traced(name):
     lo, hi = chain.lower, chain.upper
     assert np.all(trace.theta >= lo) and np.all(trace.theta <= hi)
     assert max(abs(a) for a in tracer.curve.amplitude) > 0.03  # a real curve, not a point
+
+
+def test_no_ctrl_c_is_lost_inside_an_osqp_solve(pr2_chain):
+    """OSQP catches SIGINT for the length of a solve and only ends that solve early; the
+    tracer at 1 kHz spends most of its time solving, so a Ctrl-C could be lost (CI: the tracer
+    did not stop within 60 s of SIGINT, its log said "QP not solved ... (interrupted)"). Each
+    signal is sent only after the previous one reached the Python handler, so none can merge
+    with another: every one must arrive, and no step may be left unsolved by one. (Measured
+    before the fix: 1 in 30-100 signals sent while solving was lost.)"""
+    import random
+    import signal
+    import threading
+    import time
+
+    random.seed(7)
+    tracer = TracerConfig().tracer(pr2_chain)
+    theta = tracer.theta0
+    _, jac_t, _, rhs_t = tracer.task(theta, 0.0)
+    seen = threading.Semaphore(0)
+    lost: list[int] = []
+    done = threading.Event()
+    sent = 1000
+
+    def sender() -> None:
+        for k in range(sent):
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+            if not seen.acquire(timeout=10.0):  # a handler runs within ~0.1 ms here
+                lost.append(k)
+                break
+            time.sleep(random.uniform(0.0, 0.001))  # a next Ctrl-C at any point of a solve
+        done.set()
+
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: seen.release())
+    unsolved: list[str] = []
+    try:
+        thread = threading.Thread(target=sender)
+        thread.start()
+        while not done.is_set():
+            sol = tracer.qp.solve(theta, jac_t, rhs_t, tracer.rest)
+            if not sol.solved:
+                unsolved.append(sol.status)
+        thread.join()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert not lost, f"SIGINT number {lost[0]} of {sent} never reached the handler"
+    assert not unsolved, unsolved

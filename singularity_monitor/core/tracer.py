@@ -28,6 +28,7 @@ solution. Integration is explicit Euler: theta <- theta + theta_dot dt.
 from __future__ import annotations
 
 import math
+import signal
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -246,8 +247,7 @@ class IkQp:
                               status="QP data refused (non-finite, or beyond OSQP's 1e30)")
         self._prob.update(q=grad, l=self._l, u=self._u,
                           Ax=np.ascontiguousarray(jac.T).reshape(-1), Ax_idx=self._jac_idx)
-        self._prob.warm_start(x=self._x)
-        res = self._prob.solve(raise_error=False)
+        res = self._solve_through_sigint()
         status = str(res.info.status)
         solved = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED
         x = np.asarray(res.x, dtype=float)
@@ -258,6 +258,53 @@ class IkQp:
         qdot = np.clip(x[:n], lo, hi)  # solver tolerance (~eps_abs) must never cross a limit
         return QpSolution(qdot=qdot, slack=x[n:].copy(), status=status, solved=solved,
                           iterations=int(res.info.iter))
+
+
+    def _solve_through_sigint(self):
+        """One OSQP solve that loses no Ctrl-C. OSQP installs its own SIGINT handler for the
+        length of a solve, which only records the signal (and ends the solve early when it
+        comes before the last iteration): the Python handler (the tracer's stop request, the
+        offline commands' KeyboardInterrupt) never saw it, and a tracer at 1 kHz, mostly inside
+        OSQP, could ignore Ctrl-C. A signal OSQP recorded is raised again once OSQP has put the
+        handler back, and an interrupted step is solved again, so the step is not lost either;
+        after three interrupted solves in a row the step is reported as it is."""
+        res = None
+        for _ in range(3):
+            self._prob.warm_start(x=self._x)
+            res = self._prob.solve(raise_error=False)
+            if not _osqp_saw_sigint(res):
+                break
+            signal.raise_signal(signal.SIGINT)  # the handler OSQP restored runs now
+            if res.info.status_val != osqp.SolverStatus.OSQP_SIGINT:
+                break
+        return res
+
+
+def _osqp_is_interrupted():
+    """OSQP's own ``osqp_is_interrupted`` (its flag, set by its SIGINT handler, reset when the
+    next solve starts) from the loaded extension, or None where it is not exported."""
+    import ctypes
+
+    try:
+        from osqp import ext_builtin
+
+        fn = ctypes.CDLL(ext_builtin.__file__).osqp_is_interrupted
+    except (ImportError, OSError, AttributeError):
+        return None
+    fn.restype = ctypes.c_int
+    fn.argtypes = []
+    return fn
+
+
+_IS_INTERRUPTED = _osqp_is_interrupted()
+
+
+def _osqp_saw_sigint(res) -> bool:
+    """Whether a SIGINT reached OSQP's handler during the solve that returned ``res``: its flag
+    (also a signal after the last iteration's check), else the 'interrupted' status."""
+    if res.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
+        return True
+    return _IS_INTERRUPTED is not None and _IS_INTERRUPTED() != 0
 
 
 @dataclass(frozen=True)
