@@ -2,6 +2,7 @@
 of MonitorNode is not in the executor and stops on destroy_node and on context shutdown."""
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -87,26 +88,31 @@ def _monitor(ctx):
         Parameter("tip_link", value="l_gripper_tool_frame")])
 
 
+def _joint_states_thread() -> threading.Thread:
+    """The monitor's joint_states thread, found by its name (threading's public registry)."""
+    return next(t for t in threading.enumerate() if t.name == "fast_io_mon_joint_states")
+
+
 def test_thread_not_in_executor_and_stops_on_destroy(ros_context):
     mon = _monitor(ros_context)
-    js = mon._js
-    assert js.alive
+    js = _joint_states_thread()
+    assert js.is_alive()
     assert all(s.topic_name != f"/{JOINT_STATES_TOPIC}" for s in mon.subscriptions)
     t0 = time.monotonic()
     mon.destroy_node()
-    assert not js.alive and time.monotonic() - t0 < 1.0
+    assert not js.is_alive() and time.monotonic() - t0 < 1.0
 
 
 def test_thread_stops_on_context_shutdown(ros_context):
     import rclpy
 
     mon = _monitor(ros_context)
-    js = mon._js
+    js = _joint_states_thread()
     rclpy.shutdown(context=ros_context)
     deadline = time.monotonic() + 1.0
-    while js.alive and time.monotonic() < deadline:
+    while js.is_alive() and time.monotonic() < deadline:
         time.sleep(0.01)
-    assert not js.alive
+    assert not js.is_alive()
     mon.destroy_node()
 
 

@@ -88,9 +88,11 @@ class Player:
         self.ex.add_node(self.node)
         self.wait(lambda: self.js.get_subscription_count() > 0 and all(
             self.node.count_publishers(f"/{name}/{t}") for t in TOPICS) and all(
-            p.get_subscription_count() for p in (self.mon._pub_lambda, self.mon._pub_joint,
-                                                  self.mon._pub_geometry,
-                                                  self.mon._pub_scalars)), "discovery")
+            self.published_to(name, t).get_subscription_count() for t in TOPICS), "discovery")
+
+    def published_to(self, name: str, topic: str):
+        """The monitor's publisher of ~/topic (public: Node.publishers)."""
+        return next(p for p in self.mon.publishers if p.topic_name == f"/{name}/{topic}")
 
     def wait(self, cond, what: str, timeout: float = 30.0) -> None:
         end = time.monotonic() + timeout

@@ -78,8 +78,12 @@ class Harness:
                   and self.joint_matched(), "discovery")
 
     def joint_matched(self) -> bool:
-        return all(p.get_subscription_count() > 0 for p in
-                   (self.mon._pub_lambda, self.mon._pub_joint, self.mon._pub_geometry))
+        return all(self.matched(t) for t in ("lambda_min", "joint_margins", "geometry_margins"))
+
+    def matched(self, topic: str) -> bool:
+        """The monitor's publisher of ~/topic has a subscription matched (public graph API)."""
+        pubs = {p.topic_name: p for p in self.mon.publishers}
+        return pubs[f"/{NAME}/{topic}"].get_subscription_count() > 0
 
     def wait(self, cond, what, timeout=10.0):
         timeout = pace.timeout(timeout)  # stated for a quiet machine
@@ -334,7 +338,7 @@ def test_scalars_are_stamped_with_the_joint_states_stamp(harness, urdf_text):
     the same lambda_min as ~/lambda_min (and as the core), plus the other tick fields."""
     n = joint_names(urdf_text)
     harness.wait(lambda: harness.node.count_publishers(f"/{NAME}/scalars") > 0, "scalars")
-    harness.wait(lambda: harness.mon._pub_scalars.get_subscription_count() > 0, "match")
+    harness.wait(lambda: harness.matched("scalars"), "match")
     stamp = harness.publish(n, Q_OK)
     harness.wait(lambda: any(m.header.stamp == stamp for m in harness.scalars), "~/scalars")
     msg = next(m for m in harness.scalars if m.header.stamp == stamp)

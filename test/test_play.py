@@ -68,3 +68,36 @@ def test_play_into_live_monitor_matches_replay(ros_context, tmp_path):
     # the subscription is best effort, but the monitor's dedicated joint_states thread keeps
     # up with the player in-process: every message is a tick
     assert matched == len(data)
+
+
+def test_play_loop_counts_its_full_passes(ros_context, tmp_path):
+    """--loop plays the bag again and again; the final line says how many full passes ran
+    (the counter was kept and never shown). 6 messages at 20x take about 0.3 ms each."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from singularity_monitor.commands.play import player_summary
+    from singularity_monitor.data.bag import BagReader, BagWriter
+    from singularity_monitor.ros.player import Player
+
+    ref = list(BagReader(REFERENCE).messages(topics=["/joint_states"]))[:6]
+    bag = tmp_path / "six"
+    with BagWriter(bag) as w:
+        w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        for _, _, log_ns, data in ref:
+            w.write("/joint_states", data, log_ns)
+    player = Player(bag, rate=20.0, loop=True, wait_for_subscribers=0.0, context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(player)
+    player.start()
+    try:
+        wait(ex, lambda: player.published >= 6 * 3 + 1, 60.0, "three passes")
+    finally:
+        player.stop()
+        ex.shutdown()
+        player.destroy_node()
+    passes = player.published // 6
+    assert passes >= 3
+    line = player_summary(player, "SIGINT")
+    assert line.startswith(f"published {player.published} messages on 1 topics, ")
+    assert player.loops == passes and f"{passes} full passes" in line  # a stop part-way is not one
+    assert line.endswith("(stopped by SIGINT)")

@@ -17,6 +17,7 @@ import numpy as np
 import pace
 import pytest
 import rclpy
+from cli_help import command_help
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from robots import arm_case, our_chain, random_configurations
@@ -124,9 +125,7 @@ def test_replay_needs_no_flags_on_a_monitored_ur5_bag(ros_context, tmp_path):
 
 
 def _has_csv_flag() -> bool:
-    from singularity_monitor.commands.main import build_parser
-
-    return "--csv" in build_parser()._subparsers._group_actions[0].choices["replay"].format_help()
+    return "--csv" in command_help("replay")
 
 
 def test_a_foreign_config_topic_is_ignored(tmp_path):

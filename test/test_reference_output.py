@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_help import command_help
 
 REPO = Path(__file__).resolve().parent.parent
 REFERENCE = REPO / "bags" / "reference"
@@ -99,9 +100,7 @@ def replayed(tmp_path_factory):
 
 
 def _replay_options() -> str:
-    from singularity_monitor.commands.main import build_parser
-
-    return build_parser()._subparsers._group_actions[0].choices["replay"].format_help()
+    return command_help("replay")
 
 
 def test_v010_columns_hold_v010s_numbers(replayed, v010_text):

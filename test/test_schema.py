@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 import pytest
+from cli_help import command_help
 from robots import PinArm, pr2_arm_text
 
 BASE, TIP = "torso_lift_link", "l_gripper_tool_frame"
@@ -75,9 +76,7 @@ def test_replay_writes_the_new_column(with_condition_number, tmp_path):
 
 
 def _has_csv_flag() -> bool:
-    from singularity_monitor.commands.main import build_parser
-
-    return "--csv" in build_parser()._subparsers._group_actions[0].choices["replay"].format_help()
+    return "--csv" in command_help("replay")
 
 
 def test_monitor_statuses_carry_the_new_field(with_condition_number):

@@ -70,5 +70,5 @@ def test_play_skips_a_30_year_jump_in_log_time(tmp_path):
                            "--rate", "10"], cwd=REPO, env=env, capture_output=True, text=True,
                           timeout=pace.timeout(120))
     assert proc.returncode == 0, proc.stderr
-    assert "published 6 messages on 1 topics" in proc.stdout
+    assert "published 6 messages on 1 topics, 1 log-time gap skipped" in proc.stdout
     assert "gap skipped" in proc.stderr and "--max-gap 10 s" in proc.stderr

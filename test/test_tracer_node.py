@@ -49,8 +49,9 @@ def test_joint_offsets_are_carried_exactly(ros_context):
     for n in (plain, offset, probe):
         ex.add_node(n)
     try:
-        assert _spin_until(ex, lambda: plain._pub_js.get_subscription_count() >= 1
-                           and offset._pub_js.get_subscription_count() >= 1)
+        assert _spin_until(ex, lambda: all(
+            p.get_subscription_count() >= 1 for node in (plain, offset) for p in node.publishers
+            if p.topic_name.endswith("/joint_states")))
         steps = 25
         for _ in range(steps):
             plain.step()

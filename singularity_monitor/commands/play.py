@@ -11,9 +11,13 @@ consecutive log times is skipped with a warning instead of waited out.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from singularity_monitor.commands.argtypes import nonneg_float, positive_float
 from singularity_monitor.errors import UsageError
+
+if TYPE_CHECKING:
+    from singularity_monitor.ros.player import Player
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,10 +56,24 @@ def run(args: argparse.Namespace) -> int:
             player.stop()
             if player.error:
                 raise UsageError(player.error)
-            how = f" (stopped by {stop.signal})" if stop.signal else ""
-            print(f"published {player.published} messages on {len(player.topics)} topics{how}")
+            print(player_summary(player, stop.signal))
         finally:
             if player is not None:
                 player.stop()
             spin.destroy_quietly(player)
     return 0
+
+
+def player_summary(player: Player, signal_name: str | None) -> str:
+    """The line printed at the end: messages, topics, passes (with --loop) and the log-time
+    gaps skipped (longer than --max-gap; each was also logged when it was met)."""
+    line = f"published {player.published} messages on {len(player.topics)} topics"
+    extra = []
+    if player.loop:
+        extra.append(f"{player.loops} full pass{'es' if player.loops != 1 else ''}")
+    if player.gaps_skipped:
+        extra.append(f"{player.gaps_skipped} log-time gap{'s' if player.gaps_skipped != 1 else ''}"
+                     " skipped")
+    if extra:
+        line += ", " + ", ".join(extra)
+    return line + (f" (stopped by {signal_name})" if signal_name else "")

@@ -42,13 +42,12 @@ def _kinematics() -> None:
     import numpy as np
 
     from singularity_monitor.core.kinematics import warm_up as warm_up_kinematics
-    from singularity_monitor.data import fastcsv
+    from singularity_monitor.data import fastcsv, joint_state_merge
     from singularity_monitor.data import joint_state_cdr as CDR
-    from singularity_monitor.data import joint_state_merge as JS
     from singularity_monitor.live.input_health import InputHealth
 
     warm_up_kinematics()
-    JS.warm_up()
+    joint_state_merge.warm_up()
     raw = bytes.fromhex("0001000000000000000000000100000000000000010000000200000061000000"
                         "01000000000000000000000000000000000000000000000000")
     try:

@@ -49,8 +49,7 @@ first_order=False)``): ``radius`` (N, E), ``box_scale`` (N,), ``outcome`` (N,) c
 certified, 1 not_certified, 2 unsafe), ``witness_lambda`` (N,) (lambda_min at the witness
 search's best point; the nominal lambda_min inside the region; NaN where no search ran), the
 box status (N,), lambda_min, and with ``first_order=True`` the first-order margins and dlambda
-(N, E); with ``keep_witness=True`` the witness points (N, E). Exact margins in batch:
-``exact_batch`` (a loop, about 1 ms per configuration).
+(N, E); with ``keep_witness=True`` the witness points (N, E).
 
 Kernels (for a tick that wants one call): ``kernels.box_congruence.tick_kernel(q,
 *cm.tick_args(), eig, dcol, mcol, dloc, mloc, radius, lamprime, box)`` writes exactly
@@ -70,7 +69,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.constants import ChainConstants, chain_constants
 from singularity_monitor.core.exact import MAXIT as EXACT_MAXIT
 from singularity_monitor.core.exact import TOL as EXACT_TOL
@@ -322,9 +321,9 @@ class CertifiedModel:
         self.chain = chain
         self.lambda_0 = float(st.lambda_0)
         self.locations = tuple(model.locations)
-        self._arrays = K.chain_arrays(chain)
-        self._rows = np.array(K.ROWS[st.rows], dtype=np.int64)
-        self._reference = K.REFERENCES[st.reference]
+        self._arrays = kinematics.chain_arrays(chain)
+        self._rows = np.array(kinematics.ROWS[st.rows], dtype=np.int64)
+        self._reference = kinematics.REFERENCES[st.reference]
         self._locs = np.array([chain.location_index(loc) for loc in self.locations], dtype=np.int64)
         self.constants: ChainConstants = chain_constants(chain, self.locations, st.reference,
                                                          st.rows)
@@ -382,7 +381,7 @@ class CertifiedModel:
             index = {name: i for i, name in enumerate(aug.names)}
             col_of = np.array([index[nm] for nm in self.names], dtype=np.int64)
             joint_col = col_of[:self.n].copy()
-            self._aug = (K.chain_arrays(aug), col_of, joint_col)
+            self._aug = (kinematics.chain_arrays(aug), col_of, joint_col)
         return self._aug
 
     def _box_reason(self, status: int) -> str | None:
@@ -569,10 +568,6 @@ class CertifiedModel:
             dlambda=dl if first_order else None, radius=radius, box_scale=scale,
             box_status=box[:, 3].astype(np.int8), outcome=outcome, witness_lambda=wl,
             witness_delta=wd)
-
-    def exact_batch(self, qs: np.ndarray) -> list[ExactResult]:
-        """Exact margins for every row of qs (a loop; ~1 ms per configuration)."""
-        return [self.exact(q) for q in np.atleast_2d(qs)]
 
     # -- inspection -----------------------------------------------------------------------------
 

@@ -70,7 +70,6 @@ class ElementTable:
     joint: np.ndarray          # (E,) int: chain column of a real joint, -1 for virtual joints
     frame: np.ndarray          # (E,) int: frame index of a virtual joint's location, -1 for joints
     axis: np.ndarray           # (E,) int: 0..5 (tx..rz) for virtual joints, -1 for joints
-    first_after: np.ndarray    # (E,) int: first chain column an element moves (spatial)
 
     @property
     def size(self) -> int:
@@ -93,7 +92,7 @@ def element_table(chain, locations: Sequence[str]) -> ElementTable:
         raise ModelError("certified margins need a chain of real joints only (virtual joints are "
                          "added through the uncertainty locations)")
     n = chain.n
-    names, key, rot, joint, frame, axis, first = [], [], [], [], [], [], []
+    names, key, rot, joint, frame, axis = [], [], [], [], [], []
     for c, info in enumerate(chain.joints):
         names.append(info.name)
         key.append(7 * c + 6)
@@ -101,7 +100,6 @@ def element_table(chain, locations: Sequence[str]) -> ElementTable:
         joint.append(c)
         frame.append(-1)
         axis.append(-1)
-        first.append(c + 1)
     for loc in locations:
         fi = chain.location_index(loc)
         if not 0 <= fi <= n:
@@ -113,10 +111,9 @@ def element_table(chain, locations: Sequence[str]) -> ElementTable:
             joint.append(-1)
             frame.append(fi)
             axis.append(k)
-            first.append(fi)
     as_int = lambda v: np.array(v, dtype=np.int64)
     return ElementTable(tuple(names), as_int(key), np.array(rot, dtype=bool), as_int(joint),
-                        as_int(frame), as_int(axis), as_int(first))
+                        as_int(frame), as_int(axis))
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.elements import VIRTUAL_AXES
 from singularity_monitor.core.kernels.common import EXACT_NOT_REACHED, EXACT_UNRESOLVED
 from singularity_monitor.core.kernels.exact_margins import exact_kernel
@@ -144,9 +144,9 @@ class ExactSolver:
         chain = model.kernel_chain
         self._scale = float(model.settings.length_scale)
         self._length = np.asarray(model.element_length, dtype=float)
-        self._arrays = K.chain_arrays(chain)
-        self._rows = np.array(K.ROWS[model.settings.rows], dtype=np.int64)
-        self._reference = K.REFERENCES[model.settings.reference]
+        self._arrays = kinematics.chain_arrays(chain)
+        self._rows = np.array(kinematics.ROWS[model.settings.rows], dtype=np.int64)
+        self._reference = kinematics.REFERENCES[model.settings.reference]
         self._locs = np.array([chain.location_index(loc) for loc in model.locations],
                               dtype=np.int64)
         plain = replace(model.settings, locations=())
@@ -253,7 +253,7 @@ class ExactSolver:
         if alpha.shape != (6,) or not np.isfinite(alpha).all():
             raise ModelError("alpha must be 6 finite numbers (tx, ty, tz, rx, ry, rz)")
         if location not in self._aug:
-            self._aug[location] = K.chain_arrays(
+            self._aug[location] = kinematics.chain_arrays(
                 self.model.kernel_chain.with_uncertainty_chain(location))
         twists, frames0, tip0, prismatic, real = self._aug[location]
         q = self._plain._check(np.asarray(q, dtype=np.float64).reshape(-1))

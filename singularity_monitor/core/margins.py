@@ -26,8 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
-from singularity_monitor.core import schema as S
+from singularity_monitor.core import kinematics, schema
 from singularity_monitor.core.certified import CertifiedModel, Uncertainty, certified_radius
 from singularity_monitor.core.chain import Chain
 from singularity_monitor.core.defaults import DEFAULT_LAMBDA_0
@@ -84,11 +83,11 @@ class MarginSettings:
         if not (isinstance(self.lambda_0, (int, float)) and math.isfinite(self.lambda_0)
                 and self.lambda_0 >= 0):
             raise ModelError(f"lambda_0 must be a finite number >= 0, got {self.lambda_0!r}")
-        if self.reference not in K.REFERENCES:
-            raise ModelError(f"reference must be one of {', '.join(K.REFERENCES)}, "
+        if self.reference not in kinematics.REFERENCES:
+            raise ModelError(f"reference must be one of {', '.join(kinematics.REFERENCES)}, "
                              f"got {self.reference!r}")
-        if self.rows not in K.ROWS:
-            raise ModelError(f"rows must be one of {', '.join(K.ROWS)}, got {self.rows!r}")
+        if self.rows not in kinematics.ROWS:
+            raise ModelError(f"rows must be one of {', '.join(kinematics.ROWS)}, got {self.rows!r}")
         if self.rows == "translation" and self.reference == "spatial":
             raise ModelError("rows=translation with reference=spatial is the velocity of the point "
                              "at the base origin, not of the tool: use reference=end_effector "
@@ -197,7 +196,7 @@ class Margins(_Result):
         model = self.model
         out: dict[str, Any] = {}
         for f in model.tick_fields:
-            out[f.name] = S.json_value(self.values[f.name], f.nan_label)
+            out[f.name] = schema.json_value(self.values[f.name], f.nan_label)
         out.update(lambda_0=self.lambda_0, singular=self.singular,
                    eigenvalues=[float(v) for v in self.eigenvalues])
         efields = model.element_fields
@@ -205,7 +204,7 @@ class Margins(_Result):
         for k, e in enumerate(model.elements):
             entry: dict[str, Any] = {"name": e.key} if not e.is_virtual else \
                 {"after": e.location, "axis": e.axis}
-            entry.update({f.name: S.json_value(self.values[f.name][k], f.nan_label)
+            entry.update({f.name: schema.json_value(self.values[f.name][k], f.nan_label)
                           for f in efields})
             entry["unit"] = e.unit
             if e.is_virtual:
@@ -238,8 +237,8 @@ class BatchMargins(_Result):
         """(N,) bool: the tick is outside the singular region (lambda_min >= lambda_0)."""
         return self.values["lambda_min"] >= self.model.settings.lambda_0
 
-    def table(self, cols: Sequence[S.Column]) -> np.ndarray:
-        return S.table(cols, self.values)
+    def table(self, cols: Sequence[schema.Column]) -> np.ndarray:
+        return schema.table(cols, self.values)
 
 
 @dataclass(eq=False)
@@ -249,7 +248,7 @@ class MarginModel:
     chain: Chain
     settings: MarginSettings = field(default_factory=MarginSettings)
     #: the outputs: the declared schema (read when the model is built)
-    fields: tuple[S.OutputField, ...] = field(default_factory=lambda: S.FIELDS)
+    fields: tuple[schema.OutputField, ...] = field(default_factory=lambda: schema.FIELDS)
 
     def __post_init__(self) -> None:
         self.locations = self._checked_locations()
@@ -281,10 +280,10 @@ class MarginModel:
         #: in the scaled unit, converted back by element_length
         scale = float(st.length_scale)
         self.kernel_chain = chain if scale == 1.0 else chain.scaled(1.0 / scale)
-        self._arrays = K.chain_arrays(self.kernel_chain)
+        self._arrays = kinematics.chain_arrays(self.kernel_chain)
         self._real = self._arrays[4]
-        self._rows = np.array(K.ROWS[st.rows], dtype=np.int64)
-        self._reference = K.REFERENCES[st.reference]
+        self._rows = np.array(kinematics.ROWS[st.rows], dtype=np.int64)
+        self._reference = kinematics.REFERENCES[st.reference]
         self._locs = np.array([chain.location_index(loc) for loc in self.locations],
                               dtype=np.int64)
         self._lambda_0 = float(st.lambda_0)
@@ -321,7 +320,7 @@ class MarginModel:
         self._rescale = None
         if scale != 1.0:
             self._rescale = {f.name: self.element_length ** f.length_power
-                             for f in self.fields if f.scope is S.Scope.ELEMENT}
+                             for f in self.fields if f.scope is schema.Scope.ELEMENT}
 
     def _build_certifier(self) -> None:
         """The certified radii and box (docs/derivation.md §2-4) on a chain of real joints (every
@@ -354,9 +353,9 @@ class MarginModel:
         if self._rescale is not None:
             self._rescale = {k: v for k, v in self._rescale.items()
                              if any(f.name == k for f in self.fields)}
-        self.tick_fields = S.tick_fields(self.fields)
-        self.element_fields = S.element_fields(self.fields)
-        self.columns = S.columns(self.elements, self.fields)
+        self.tick_fields = schema.tick_fields(self.fields)
+        self.element_fields = schema.element_fields(self.fields)
+        self.columns = schema.columns(self.elements, self.fields)
         #: the chain has fewer moving joints than task rows: J J^T is singular everywhere
         self.always_singular = self.n_joints < len(self._rows)
 
@@ -404,7 +403,7 @@ class MarginModel:
             raise ModelError("joint positions contain NaN or inf")
         return q
 
-    def _values(self, raw: S.Raw) -> dict[str, Any]:
+    def _values(self, raw: schema.Raw) -> dict[str, Any]:
         values = {f.name: f.compute(raw) for f in self.fields}
         if self._rescale is not None:
             for name, factor in self._rescale.items():
@@ -433,9 +432,9 @@ class MarginModel:
         try:
             if self.certifier is None:
                 twists, frames0, tip0, prismatic, real = self._arrays
-                mult = K.margins_kernel(q, twists, frames0, tip0, prismatic, real, self._rows,
-                                        self._reference, float(self.settings.lambda_0),
-                                        self._locs, eig, dcol, mcol, dloc, mloc)
+                mult = kinematics.margins_kernel(
+                    q, twists, frames0, tip0, prismatic, real, self._rows, self._reference,
+                    float(self.settings.lambda_0), self._locs, eig, dcol, mcol, dloc, mloc)
             else:  # margins, certified radii and box scale in one compiled call
                 assert radius is not None and box is not None
                 mult = box_congruence.tick_kernel(q, *self._tick_args, eig, dcol, mcol, dloc,
@@ -458,11 +457,11 @@ class MarginModel:
             exact = ex.value[None] / self.element_length
             if radius is not None:  # the exact enclosure's lower end, where it is the larger
                 radius = certified_radius(radius, ex.radius / self.element_length)[0]
-        raw = S.Raw(eigenvalues=eig[None], multiplicity=np.array([mult]),
-                    dlambda=dlambda[None], margin=margin[None],
-                    certified=None if radius is None else radius[None],
-                    box=None if box is None else box[None],
-                    lambda_0=self._lambda_0, exact=exact)
+        raw = schema.Raw(eigenvalues=eig[None], multiplicity=np.array([mult]),
+                         dlambda=dlambda[None], margin=margin[None],
+                         certified=None if radius is None else radius[None],
+                         box=None if box is None else box[None],
+                         lambda_0=self._lambda_0, exact=exact)
         if self._rescale is None:  # the common case in one pass
             values = {name: compute(raw)[0] for name, compute in self._computes}
         else:
@@ -482,9 +481,9 @@ class MarginModel:
         try:
             if self.certifier is None:
                 twists, frames0, tip0, prismatic, real = self._arrays
-                K.margins_batch_kernel(qs, twists, frames0, tip0, prismatic, real, self._rows,
-                                       self._reference, float(self.settings.lambda_0),
-                                       self._locs, eig, dcol, mcol, dloc, mloc, mult)
+                kinematics.margins_batch_kernel(
+                    qs, twists, frames0, tip0, prismatic, real, self._rows, self._reference,
+                    float(self.settings.lambda_0), self._locs, eig, dcol, mcol, dloc, mloc, mult)
             else:
                 radius, box = np.empty((n_cfg, E)), np.empty((n_cfg, 4))
                 box_congruence.tick_batch_kernel(qs, *self._tick_args, eig, dcol, mcol, dloc,
@@ -503,11 +502,11 @@ class MarginModel:
                 lower = np.array([ex.radius for ex in found]).reshape(n_cfg, E)
                 radius = np.stack([certified_radius(r, lo / self.element_length)[0]
                                    for r, lo in zip(radius, lower)])
-        raw = S.Raw(eigenvalues=eig, multiplicity=mult,
-                    dlambda=np.concatenate([dcol[:, real], dloc.reshape(n_cfg, -1)], axis=1),
-                    margin=np.concatenate([mcol[:, real], mloc.reshape(n_cfg, -1)], axis=1),
-                    certified=radius, box=box, lambda_0=float(self.settings.lambda_0),
-                    exact=exact)
+        raw = schema.Raw(eigenvalues=eig, multiplicity=mult,
+                         dlambda=np.concatenate([dcol[:, real], dloc.reshape(n_cfg, -1)], axis=1),
+                         margin=np.concatenate([mcol[:, real], mloc.reshape(n_cfg, -1)], axis=1),
+                         certified=radius, box=box, lambda_0=float(self.settings.lambda_0),
+                         exact=exact)
         return BatchMargins(self, self._values(raw), eig)
 
     def witness(self, q: Iterable[float]):
@@ -524,8 +523,9 @@ class MarginModel:
         """lambda_min of J J^T alone at q (no derivatives)."""
         twists, frames0, tip0, prismatic, real = self._arrays
         try:
-            lam = float(K.lambda_min_kernel(self._check(q), twists, frames0, tip0, prismatic,
-                                            real, self._rows, self._reference))
+            lam = float(kinematics.lambda_min_kernel(self._check(q), twists, frames0, tip0,
+                                                     prismatic, real, self._rows,
+                                                     self._reference))
         except ModelError:
             raise
         except Exception as exc:  # noqa: BLE001

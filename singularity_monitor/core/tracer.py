@@ -36,7 +36,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.chain import Chain
 from singularity_monitor.errors import TracerError
 
@@ -113,7 +113,7 @@ class _Kin:
     """Preallocated buffers around the core's POE kernel: tip position and J_translation."""
 
     def __init__(self, chain: Chain):
-        self.arrays = K.chain_arrays(chain)
+        self.arrays = kinematics.chain_arrays(chain)
         n = chain.n
         self.jac_s = np.empty((6, n))
         self.frames = np.empty((n + 1, 4, 4))
@@ -122,8 +122,9 @@ class _Kin:
 
     def __call__(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         twists, frames0, tip0, prismatic, real = self.arrays
-        K.poe_kernel(q, twists, frames0, tip0, prismatic, self.jac_s, self.frames, self.tip)
-        K.reference_jacobian(self.jac_s, self.tip, real, K.END_EFFECTOR, self.jac)
+        kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, self.jac_s, self.frames,
+                              self.tip)
+        kinematics.reference_jacobian(self.jac_s, self.tip, real, kinematics.END_EFFECTOR, self.jac)
         return self.tip[:3, 3].copy(), self.jac[:3].copy()
 
 

@@ -24,7 +24,6 @@ a message with no chain joint changes nothing and is no tick.
 """
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -42,6 +41,7 @@ from singularity_monitor.live.input_health import InputHealth
 from singularity_monitor.live.monitor_config import DEFAULT_NODE_NAME, MonitorConfig
 from singularity_monitor.live.slow_margins import SlowMargins
 from singularity_monitor.live.text import clean
+from singularity_monitor.live.tick_window import TickWindow
 
 #: the field whose window minimum is compared with the stated uncertainty
 PRIMARY = next(f.name for f in FIELDS if f.summary)
@@ -76,53 +76,6 @@ def build_model(robot: Robot, config: MonitorConfig) -> MarginModel:
     if not config.base_link or not config.tip_link:
         raise ConfigError("the base_link and tip_link parameters must name links of the URDF")
     return MarginModel(robot.chain(config.base_link, config.tip_link), settings)
-
-
-class _Window:
-    """Everything between two publishes: min lambda_min, singular ticks; per element the
-    smallest first-order margin over every tick (a dip into D is below any uncertainty) and
-    over the ticks outside D (where the bottleneck is sought), and the smallest certified
-    radius; the smallest certified box scale and the worst box outcome."""
-
-    def __init__(self, n_elements: int, primary: str, certified: bool):
-        self.primary = primary
-        self.certified = certified
-        self.ticks = self.singular_ticks = 0
-        self.skipped = 0  # complete states not evaluated: only their lambda_min counts
-        self.lambda_min = math.inf
-        self.minimum = np.full(n_elements, math.inf)
-        self.minimum_outside = np.full(n_elements, math.inf)
-        self.certified_min = np.full(n_elements, math.inf)
-        self.scale_min = math.inf
-        self.outcome_worst = -1
-
-    def add(self, m: Margins) -> None:
-        self.ticks += 1
-        if m.lambda_min < self.lambda_min:
-            self.lambda_min = m.lambda_min
-        values = m[self.primary]
-        np.minimum(self.minimum, values, out=self.minimum)
-        if m.singular:
-            self.singular_ticks += 1
-        else:
-            np.minimum(self.minimum_outside, values, out=self.minimum_outside)
-        if self.certified:
-            np.minimum(self.certified_min, m["certified"], out=self.certified_min)
-            scale = float(m["certified_scale"])
-            # NaN (no certificate) is kept, it is the worst: a later finite scale must not
-            # replace it (``not scale >= nan`` alone would)
-            if not scale >= self.scale_min and not math.isnan(self.scale_min):
-                self.scale_min = scale
-            self.outcome_worst = max(self.outcome_worst, int(m["box_outcome"]))
-
-    def reset(self) -> None:
-        self.ticks = self.singular_ticks = self.skipped = 0
-        self.lambda_min = math.inf
-        self.minimum.fill(math.inf)
-        self.minimum_outside.fill(math.inf)
-        self.certified_min.fill(math.inf)
-        self.scale_min = math.inf
-        self.outcome_worst = -1
 
 
 @dataclass(frozen=True)
@@ -248,7 +201,7 @@ class MonitorState:
         if model is not None:
             self._merger = joint_state_merge.JointStateMerger(names, max_lists=NAME_LISTS_MAX)
             self._merger.seed(self._known_by_name)
-        self.window = _Window(len(model.elements) if model is not None else 0, PRIMARY,
+        self.window = TickWindow(len(model.elements) if model is not None else 0, PRIMARY,
                               model is not None and model.certifier is not None)
         self._window_began = time.monotonic()
         self.health.track_joints(len(names))

@@ -149,8 +149,8 @@ class Player(Node):
             if self.wait_for_subscribers > 0:
                 self._wait_subscribers()
             while not self._stop.is_set():
-                self._play_once()
-                self.loops += 1
+                if self._play_once():
+                    self.loops += 1  # full passes only: a stop part-way is not one
                 if not self.loop:
                     break
         except BagError as exc:
@@ -160,7 +160,8 @@ class Player(Node):
         finally:
             self.done.set()
 
-    def _play_once(self) -> None:
+    def _play_once(self) -> bool:
+        """One pass over the bag; False when a stop request ended it part-way."""
         first_log: int | None = None
         prev_log = 0
         skipped_ns = 0  # bag time of the gaps skipped so far
@@ -170,7 +171,7 @@ class Player(Node):
         max_gap_ns = self.max_gap * 1e9
         for topic, _ty, log_ns, data in reader.messages(topics=self.topics):
             if self._stop.is_set():
-                return
+                return False
             if first_log is None:
                 first_log, prev_log, start = log_ns, log_ns, time.monotonic()
             gap = log_ns - prev_log
@@ -185,7 +186,7 @@ class Player(Node):
             due = start + (log_ns - first_log - skipped_ns) * 1e-9 / self.rate
             delay = due - time.monotonic()
             if delay > 0 and self._stop.wait(delay):
-                return
+                return False
             pubs[topic].publish(bytes(data))
             self.published += 1
         if reader.report.truncated:
@@ -193,3 +194,4 @@ class Player(Node):
                                       f"chunk ({reader.report.error})")
         for d in reader.report.damaged:
             self.get_logger().warning(f"{self.bag}: damaged chunk not played ({d['error']})")
+        return True
