@@ -290,7 +290,10 @@ def main() -> int:
             checks["p99 age <= 100 ms"] = bool(age.size) and np.percentile(age, 99) <= 100.0
         else:
             checks["every message ticked"] = ticks == published
-            checks["CPU <= 20 %"] = cpu <= 20.0
+            if tick_period > 0:
+                checks["CPU <= 20 %"] = cpu <= 20.0
+            else:  # the issue's target for tick_period 0: no worse than v0.2 (40-47 %)
+                checks["CPU <= 47 % (tick_period 0: no worse than v0.2's 40-47 %)"] = cpu <= 47.0
             if floor is not None:
                 checks["CPU below the floor's"] = cpu < fcpu
         for name, ok in checks.items():
