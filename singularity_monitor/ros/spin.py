@@ -127,8 +127,9 @@ def settle(executor, context, count: Callable[[], int], quiet_s: float = 0.05,
 
 def make_executor(context):
     """The executor the commands spin: rclpy's SingleThreadedExecutor. (rclpy's
-    experimental EventsExecutor from the Jazzy wheels busy-looped without dispatching
-    subscriptions when tried here, so it is not used.)"""
+    experimental EventsExecutor from the Jazzy wheels dispatches with ``spin_once``, but its
+    ``spin()`` on a thread held the GIL at 100 % of a core when tried here, stalling every
+    other Python thread, so it is not used; docs/design.md.)"""
     from rclpy.executors import SingleThreadedExecutor
 
     return SingleThreadedExecutor(context=context)
