@@ -372,7 +372,7 @@ class CertifiedModel:
         return (twists, frames0, tip0, prismatic, real, self._rows, self._reference,
                 self.lambda_0, self._locs, cert)
 
-    def _augmented(self):
+    def _augmented(self) -> tuple[tuple, np.ndarray, np.ndarray]:
         """The chain with every uncertainty chain written in, and the column maps."""
         if self._aug is None:
             aug = self.chain

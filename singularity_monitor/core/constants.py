@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from singularity_monitor.core.chain import MAX_CHAIN_JOINTS
+from singularity_monitor.core.chain import MAX_CHAIN_JOINTS, Chain
 from singularity_monitor.core.elements import VIRTUAL_AXES, virtual_key
 from singularity_monitor.errors import ModelError
 
@@ -76,7 +76,7 @@ class ElementTable:
         return len(self.names)
 
 
-def _m(a, b):
+def _m(a: float | np.ndarray, b: float | np.ndarray) -> np.ndarray:
     """Elementwise product in which a zero factor wins over inf (0 x unbounded = 0)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     with np.errstate(invalid="ignore"):
@@ -86,7 +86,7 @@ def _m(a, b):
         return np.where((a == 0.0) | (b == 0.0), 0.0, prod)
 
 
-def element_table(chain, locations: Sequence[str]) -> ElementTable:
+def element_table(chain: Chain, locations: Sequence[str]) -> ElementTable:
     """Elements of ``chain`` (real joints) and of the uncertainty chains at ``locations``."""
     if not bool(np.all(chain.is_real)):
         raise ModelError("certified margins need a chain of real joints only (virtual joints are "
@@ -295,7 +295,7 @@ def _second_bounds(table: ElementTable, w: np.ndarray, v: np.ndarray, reference:
     return np.where(upper, N, N.T), K
 
 
-def chain_constants(chain, locations: Sequence[str], reference: str, rows: str
+def chain_constants(chain: Chain, locations: Sequence[str], reference: str, rows: str
                     ) -> ChainConstants:
     """Lambda0, N0_ef and K_e of docs/derivation.md §3 for a chain and its uncertainty locations."""
     if reference not in ("spatial", "end_effector"):

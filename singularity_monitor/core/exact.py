@@ -211,7 +211,7 @@ class ExactSolver:
         out[n:] = np.tile([self._scale] * 3 + [1.0] * 3, (E - n) // 6)
         return out
 
-    def elements(self, q: np.ndarray, which: Sequence[int] | None = None):
+    def elements(self, q: np.ndarray, which: Sequence[int] | None = None) -> ExactResult:
         """Exact margins of every element of the model (or the indices in ``which``) as a
         :class:`ExactResult`."""
         E = self.model.n_joints + 6 * len(self._locs)

@@ -24,7 +24,7 @@ class FileRefused(ValueError):
     """The path is not a regular file, is too large, or cannot be read (one line)."""
 
 
-def _show(path) -> str:
+def _show(path: str | os.PathLike[str]) -> str:
     """A path for a one-line message: as it is when printable and short, else quoted."""
     text = str(path)
     return text if text.isprintable() and len(text) <= 300 else repr(text[:300])
@@ -45,7 +45,8 @@ def describe_mode(mode: int) -> str:
     return "not a regular file"
 
 
-def check_regular_file(path, limit: int | None = None, what: str = "file") -> int:
+def check_regular_file(path: str | os.PathLike[str], limit: int | None = None,
+                       what: str = "file") -> int:
     """Size of ``path`` after checking it is a regular file (symlinks followed) no larger than
     ``limit`` bytes; raises :class:`FileRefused`."""
     path = os.fspath(path)
@@ -64,7 +65,7 @@ def check_regular_file(path, limit: int | None = None, what: str = "file") -> in
     return st.st_size
 
 
-def read_regular_file(path, limit: int, what: str = "file") -> bytes:
+def read_regular_file(path: str | os.PathLike[str], limit: int, what: str = "file") -> bytes:
     """The bytes of the regular file ``path`` (at most ``limit``); raises :class:`FileRefused`
     for anything else, without blocking on a FIFO and without reading a device."""
     path = os.fspath(path)

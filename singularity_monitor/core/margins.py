@@ -27,7 +27,12 @@ from typing import Any
 import numpy as np
 
 from singularity_monitor.core import kinematics, schema
-from singularity_monitor.core.certified import CertifiedModel, Uncertainty, certified_radius
+from singularity_monitor.core.certified import (
+    CertifiedModel,
+    Uncertainty,
+    Witness,
+    certified_radius,
+)
 from singularity_monitor.core.chain import Chain
 from singularity_monitor.core.defaults import DEFAULT_LAMBDA_0
 from singularity_monitor.core.elements import BASE, VIRTUAL_AXES, Element
@@ -59,7 +64,8 @@ class ModelNote(str):
         note.code, note.severity = code, severity
         return note
 
-    def __reduce__(self):  # picklable (a model crosses processes in the fleet's Dask tasks)
+    def __reduce__(self) -> tuple[type, tuple[object, str, object]]:
+        # picklable (a model crosses processes in the fleet's Dask tasks)
         return (ModelNote, (self.code, str(self), self.severity))
 
 
@@ -509,7 +515,7 @@ class MarginModel:
                          exact=exact)
         return BatchMargins(self, self._values(raw), eig)
 
-    def witness(self, q: Iterable[float]):
+    def witness(self, q: Iterable[float]) -> Witness | None:
         """The witness search of docs/derivation.md §4 at q - about 0.1-0.3 ms, so not part of a
         tick: a ``Witness`` with ``inside`` (a point of the stated box inside the region: the
         box is unsafe), else the smallest-scale point inside the region found within

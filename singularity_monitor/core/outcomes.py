@@ -12,7 +12,8 @@ __all__ = ["OUTCOMES", "box_outcome"]
 #: validate, the monitor's diagnostics) names them from.
 OUTCOMES = ("certified", "not_certified", "unsafe")
 
-def box_outcome(lambda_min, lambda_0: float, scale):
+def box_outcome(lambda_min: float | np.ndarray, lambda_0: float, scale: float | np.ndarray
+                ) -> np.ndarray:
     """The box's outcome code (docs/derivation.md §4) from lambda_min and the certified scale, for
     one configuration (0-d result) or many (arrays): UNSAFE where the nominal configuration
     is inside the region (a point of every box), else CERTIFIED where scale >= 1, else

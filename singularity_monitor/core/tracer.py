@@ -29,8 +29,9 @@ from __future__ import annotations
 
 import math
 import signal
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import osqp
@@ -261,7 +262,7 @@ class IkQp:
                           iterations=int(res.info.iter))
 
 
-    def _solve_through_sigint(self):
+    def _solve_through_sigint(self) -> Any:  # OSQP's result object (untyped)
         """One OSQP solve that loses no Ctrl-C. OSQP installs its own SIGINT handler for the
         length of a solve, which only records the signal (and ends the solve early when it
         comes before the last iteration): the Python handler (the tracer's stop request, the
@@ -281,7 +282,7 @@ class IkQp:
         return res
 
 
-def _osqp_is_interrupted():
+def _osqp_is_interrupted() -> Callable[[], int] | None:
     """OSQP's own ``osqp_is_interrupted`` (its flag, set by its SIGINT handler, reset when the
     next solve starts) from the loaded extension, or None where it is not exported."""
     import ctypes
@@ -300,7 +301,7 @@ def _osqp_is_interrupted():
 _IS_INTERRUPTED = _osqp_is_interrupted()
 
 
-def _osqp_saw_sigint(res) -> bool:
+def _osqp_saw_sigint(res: Any) -> bool:
     """Whether a SIGINT reached OSQP's handler during the solve that returned ``res``: its flag
     (also a signal after the last iteration's check), else the 'interrupted' status."""
     if res.info.status_val == osqp.SolverStatus.OSQP_SIGINT:
@@ -379,7 +380,8 @@ class Tracer:
     def t(self) -> float:
         return self.steps * self.settings.dt
 
-    def task(self, theta: np.ndarray, t: float):
+    def task(self, theta: np.ndarray, t: float
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(tip position, J, target, right-hand side of eq. 17) at theta and time t."""
         p, jac = self._kin(np.ascontiguousarray(theta))
         target = self.curve.position(t)
