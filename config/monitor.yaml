@@ -7,6 +7,7 @@
     robot_description: ""
     base_link: torso_lift_link
     tip_link: l_gripper_tool_frame
+    chains: []                # [left, right]: several chains, <chain>.base_link ... (config/pr2_both_arms.yaml)
     lambda_0: 0.01            # singular region: lambda_min(J J^T) < lambda_0 (eq. 5)
     reference: spatial        # spatial | end_effector
     rows: full                # full | translation (with end_effector) | rotation

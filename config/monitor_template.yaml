@@ -14,6 +14,11 @@
     base_link: ""
     # last link of the monitored chain (the tool frame)
     tip_link: ""
+    # several chains on one joint_states (e.g. [left, right]): each has its own model, topics
+    # ~/<chain>/... and statuses, set by <chain>.base_link, <chain>.tip_link and optionally
+    # <chain>.<model parameter> (default: the top-level value); empty: the one chain of base_link
+    # and tip_link; read at start-up
+    chains: []
     # singular region D: lambda_min(J J^T) < lambda_0 (eq. 5); the paper's 0.01
     lambda_0: 0.01
     # spatial (the paper's J) | end_effector (the tool point's velocity in base axes)

@@ -40,6 +40,11 @@ class MonitorConfig(ParamConfig):
         "(robot_state_publisher)")
     base_link: str = param("", "first link of the monitored chain")
     tip_link: str = param("", "last link of the monitored chain (tool frame)")
+    chains: tuple[str, ...] = param(
+        (), "several chains on one joint_states (e.g. [left, right]): each has its own model, "
+        "topics ~/<chain>/... and statuses, set by <chain>.base_link, <chain>.tip_link and "
+        "optionally <chain>.<model parameter> (default: the top-level value); empty: the one "
+        "chain of base_link and tip_link; read at start-up", type="str[]")
     lambda_0: float = param(DEFAULT_LAMBDA_0, "singular region threshold: "
                             "lambda_min(J J^T) < lambda_0 (eq. 5)", lower=0.0, upper=1e6)
     reference: str = param("spatial", "Jacobian reference: spatial (the paper's J) or "

@@ -24,6 +24,7 @@ a message with no chain joint changes nothing and is no tick.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -37,6 +38,7 @@ from singularity_monitor.core.urdf import Robot, parse_urdf
 from singularity_monitor.data import joint_state_cdr, joint_state_merge, run_config
 from singularity_monitor.errors import ConfigError, SingularityMonitorError, one_line
 from singularity_monitor.live import diagnostics
+from singularity_monitor.live.chains import status_task
 from singularity_monitor.live.input_health import InputHealth
 from singularity_monitor.live.monitor_config import DEFAULT_NODE_NAME, MonitorConfig
 from singularity_monitor.live.slow_margins import SlowMargins
@@ -94,8 +96,10 @@ class MonitorState:
     """The monitor without ROS. ``now`` arguments are seconds of a monotonic clock."""
 
     def __init__(self, config: MonitorConfig | None = None, node_name: str = DEFAULT_NODE_NAME,
-                 now: float = 0.0):
+                 now: float = 0.0, chain: str = ""):
         self.node_name = node_name
+        #: the chain's name in a several-chain monitor (its statuses' prefix), "" for one chain
+        self.chain = chain
         self.config = config or MonitorConfig()
         self.model: MarginModel | None = None
         self.robot: Robot | None = None  # the latest URDF that parsed (maybe without a chain)
@@ -444,6 +448,7 @@ class MonitorState:
         u = self.model.settings.uncertainty  # as used: one per joint when given so
         values = dict(self.config.values(), base_link=c.base_link, tip_link=c.tip_link,
                       locations=list(self.model.locations), joint_uncertainty=u.joint)
+        values.pop("chains", None)  # a chain's own configuration: one chain
         return run_config.document(c.robot_name, values, [f.name for f in self.model.fields])
 
     @property
@@ -463,7 +468,17 @@ class MonitorState:
 
     # -- diagnostics -------------------------------------------------------------------------
     def take_statuses(self, now: float) -> list[diagnostics.Status]:
-        """The five statuses of the window since the previous call; starts a new window."""
+        """The five statuses of the window since the previous call; starts a new window.
+        A chain's are named ``<node>: <chain> <task>`` (:func:`~singularity_monitor.live.
+        chains.status_task`)."""
+        statuses = self._take_statuses(now)
+        if not self.chain:
+            return statuses
+        head = diagnostics.status_name(self.node_name, "")
+        return [dataclasses.replace(s, name=diagnostics.status_name(
+            self.node_name, status_task(self.chain, s.name[len(head):]))) for s in statuses]
+
+    def _take_statuses(self, now: float) -> list[diagnostics.Status]:
         hw, node, w, m, model = self.robot_name, self.node_name, self.window, self.latest, \
             self.model
         statuses = []

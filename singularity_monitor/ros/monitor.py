@@ -48,11 +48,15 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
+from std_msgs.msg import String
 
-from singularity_monitor.core.margins import MarginModel
-from singularity_monitor.data import joint_state_cdr
 from singularity_monitor.errors import ConfigError
+from singularity_monitor.live.chains import (
+    CHAIN_PARAMETERS,
+    chain_config,
+    check_chain_names,
+    parameter_name,
+)
 from singularity_monitor.live.diagnostics import Status
 from singularity_monitor.live.input_health import InputLag
 from singularity_monitor.live.monitor_config import (
@@ -64,8 +68,9 @@ from singularity_monitor.live.monitor_state import MonitorState
 from singularity_monitor.live.monitor_state import warm_up as warm_up_monitor
 from singularity_monitor.live.text import clean
 from singularity_monitor.ros import qos
-from singularity_monitor.ros.fast_io import CdrFloat64Out, CdrJointStateOut, DedicatedSubscription
-from singularity_monitor.ros.params import declare, values_of
+from singularity_monitor.ros.chain_outputs import ChainOutputs
+from singularity_monitor.ros.fast_io import DedicatedSubscription
+from singularity_monitor.ros.params import declare, descriptor, values_of
 from singularity_monitor.ros.topics import (
     CONFIG_TOPIC,
     DIAGNOSTICS_TOPIC,
@@ -88,7 +93,8 @@ THREAD_JOIN_S = 2.0
 
 class MonitorNode(Node):
     """The ``singularity_monitor`` node. ValueError for parameter overrides of a wrong type or
-    out of range (the message names the parameter)."""
+    out of range (the message names the parameter); ConfigError for a bad chain of
+    ``chains`` (one line naming the chain)."""
 
     def __init__(self, node_name: str = DEFAULT_NODE_NAME, *, context=None,
                  namespace: str | None = None,
@@ -98,38 +104,37 @@ class MonitorNode(Node):
         self._log = self.get_logger()
         try:
             config = declare(self, MonitorConfig)
+            self._chain_names = check_chain_names(config.chains)
+            configs = self._declare_chains(config)
         except ConfigError:
             self.destroy_node()
             raise
         self._urdf_param = config.robot_description
-        self.state = MonitorState(config, node_name=self.get_name(), now=time.monotonic())
-        #: guards self.state between the tick thread and the executor (model swaps, window)
+        #: one per chain (one named "" without the chains parameter): state and publishers
+        self.chains = [ChainOutputs(self, name, MonitorState(
+            c, node_name=self.get_name(), now=time.monotonic(), chain=name))
+            for name, c in configs]
+        #: the first chain's state (the only one without the chains parameter)
+        self.state = self.chains[0].state
+        #: guards every chain's state between the tick thread and the executor
         self._lock = threading.RLock()
-
-        self._pub_lambda = self.create_publisher(Float64, LAMBDA_MIN_TOPIC, qos.TICK_QOS)
-        self._pub_joint = self.create_publisher(JointState, JOINT_MARGINS_TOPIC, qos.TICK_QOS)
-        self._pub_geometry = self.create_publisher(JointState, GEOMETRY_MARGINS_TOPIC, qos.TICK_QOS)
-        self._pub_scalars = self.create_publisher(JointState, SCALARS_TOPIC, qos.TICK_QOS)
-        self._pub_config = self.create_publisher(String, CONFIG_TOPIC, qos.ROBOT_DESCRIPTION_QOS)
-        self._config_sent: str | None = None
         self.configs_published = 0
         self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                qos.DIAGNOSTICS_QOS)
-        self._lambda_out = CdrFloat64Out()
         self._input_lag = InputLag()
         # Compile (or load from numba's cache) the merge and margins kernels now: on a fresh
         # install a first-message compile takes seconds, and joint_states would overflow.
         warm_up_monitor()
-        self._out_model: MarginModel | None = None
-        self._prepare_outputs()
 
         self._urdf_sub: Subscription | None = None
         if self._urdf_param:
+            if self._chain_names:  # a chain that is not in the given URDF: refused, one line
+                self._refuse_bad_chains(self._urdf_param)
             self._apply_urdf(self._urdf_param)
         else:
             self._subscribe_urdf()
         self._timer = self.create_timer(config.publish_period, self._publish_diagnostics)
-        self._pending: tuple | None = None
+        self._pending: list[tuple] | None = None
         self._serial_kernels = False
         #: wake-ups of the joint_states thread that took messages (each is one batch)
         self.batches = 0
@@ -151,64 +156,118 @@ class MonitorNode(Node):
                                f"{self.resolve_topic_name(ROBOT_DESCRIPTION_TOPIC)} "
                                "(robot_state_publisher) or the robot_description parameter")
 
+    def _declare_chains(self, top: MonitorConfig) -> list[tuple[str, MonitorConfig]]:
+        """Declare ``<chain>.<parameter>`` of every chain (unset: the top-level value) and
+        return every chain's configuration; ``[("", top)]`` without ``chains``."""
+        if not self._chain_names:
+            return [("", top)]
+        out = []
+        for chain in self._chain_names:
+            for name in CHAIN_PARAMETERS:
+                d = descriptor(MonitorConfig.spec(name))
+                d.name = parameter_name(chain, name)
+                d.description = f"chain {chain}: {d.description}; unset: the top-level {name}"
+                d.floating_point_range = []  # checked by the declaration, as any value is
+                self.declare_parameter(d.name, None, d)
+            out.append((chain, chain_config(top, chain, self._chain_values(chain, {}))))
+        return out
+
+    def _chain_values(self, chain: str, updates: dict) -> dict:
+        """A chain's own parameter values (None: unset), with ``updates`` by full name."""
+        out = {}
+        for name in CHAIN_PARAMETERS:
+            full = parameter_name(chain, name)
+            out[name] = updates[full] if full in updates else self.get_parameter(full).value
+        return out
+
+    def _refuse_bad_chains(self, urdf: str) -> None:
+        for io in self.chains:
+            prepared = io.state.prepare_urdf(urdf)
+            if prepared.robot is not None and prepared.error is not None:
+                self.destroy_node()
+                raise ConfigError(clean(io.label + prepared.error))
+
     def destroy_node(self) -> None:
         """Stop the joint_states thread (wake + join), then destroy the node as usual."""
         js, self._js = getattr(self, "_js", None), None
         if js is not None and not js.destroy(THREAD_JOIN_S):
             self._log.warning(f"joint_states thread did not stop within {THREAD_JOIN_S} s")
-        state = getattr(self, "state", None)
-        if state is not None:
-            state.close()  # the exact-margins thread
+        for io in getattr(self, "chains", ()):
+            io.state.close()  # the exact-margins threads
         super().destroy_node()
 
     # -- parameters --------------------------------------------------------------------------
     def _validate_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Refuse a bad change with a reason: the new model is built here (outside the tick
+        """Refuse a bad change with a reason: the new models are built here (outside the tick
         lock), and only swapped in after."""
+        updates = {p.name: p.value for p in params}
         values = values_of(self, MonitorConfig)
-        values.update({p.name: p.value for p in params if p.name in values})
-        changed = {p.name for p in params}
-        prepared = model = None
+        values.update({k: v for k, v in updates.items() if k in values})
+        changed = set(updates)
+        pending = []
         try:
-            config = MonitorConfig.from_values(values)
-            urdf = config.robot_description if "robot_description" in changed else ""
-            if urdf:
-                prepared = self.state.prepare_urdf(urdf, config)
-                if prepared.error is not None:
-                    raise ValueError(prepared.error)
-            elif changed & set(MODEL_PARAMETERS):
-                model = self.state.candidate(config)
+            if tuple(values["chains"] or ()) != self._chain_names:
+                raise ValueError("chains is read at start-up: restart the node to change it")
+            top = MonitorConfig.from_values(values)
+            urdf = top.robot_description if "robot_description" in changed else ""
+            for io in self.chains:
+                pending.append(self._prepare_chain(io, top, updates, urdf))
         except ValueError as exc:
             self._pending = None
             return SetParametersResult(successful=False, reason=str(exc))
-        self._pending = (config, model, prepared, changed, config.robot_description)
+        self._pending = pending
         return SetParametersResult(successful=True)
+
+    def _prepare_chain(self, io: ChainOutputs, top: MonitorConfig, updates: dict,
+                       urdf: str) -> tuple:
+        """(chain, config, model, prepared URDF, rebuild) of one chain for a change;
+        ValueError naming the chain."""
+        changed = set(updates)
+        own: set[str] = set()
+        config = top
+        if io.name:
+            own = {parameter_name(io.name, p) for p in CHAIN_PARAMETERS}
+            config = chain_config(top, io.name, self._chain_values(io.name, updates))
+        prepared = model = None
+        rebuild = bool(changed & (set(MODEL_PARAMETERS) | own) - {"robot_description"})
+        try:
+            if urdf:
+                prepared = io.state.prepare_urdf(urdf, config)
+                if prepared.error is not None:
+                    raise ValueError(prepared.error)
+            elif rebuild:
+                model = io.state.candidate(config)
+        except ValueError as exc:
+            raise ValueError(io.label + str(exc)) from None
+        return io, config, model, prepared, rebuild
 
     def _apply_parameters(self, params: list[Parameter]) -> None:
         if self._pending is None:
             return
-        config, model, prepared, changed, urdf = self._pending
-        self._pending = None
+        pending, self._pending = self._pending, None
+        changed = {p.name for p in params}
         old_period = self.state.config.publish_period
-        error = None
         if "robot_description" in changed:
-            self._urdf_param = urdf
+            self._urdf_param = urdf = pending[0][1].robot_description
             if urdf:
                 self._unsubscribe_urdf()
             else:
                 self._subscribe_urdf()
-        with self._lock:
-            if prepared is not None:  # the URDF's model, built with the new parameters
-                self.state.apply_config(config)
-                error = self.state.use_urdf(prepared)
-            elif changed & set(MODEL_PARAMETERS) - {"robot_description"}:
-                error = self.state.set_config(config, model)
-            else:
-                self.state.apply_config(config)
-        if prepared is not None:
-            self._report_urdf(error)
-        elif error:
-            self._log.error(error)
+        for io, config, model, prepared, rebuild in pending:
+            error = None
+            with self._lock:
+                if prepared is not None:  # the URDF's model, built with the new parameters
+                    io.state.apply_config(config)
+                    error = io.state.use_urdf(prepared)
+                elif rebuild:
+                    error = io.state.set_config(config, model)
+                else:
+                    io.state.apply_config(config)
+            if prepared is not None:
+                self._report_urdf(io, error)
+            elif error:
+                self._log.error(io.label + error)
+        config = self.state.config
         if self._js is not None:
             self._js.period = config.tick_period
         if config.publish_period != old_period:
@@ -235,50 +294,35 @@ class MonitorNode(Node):
     def _apply_urdf(self, text: str) -> None:
         # parse and build without the lock (a large URDF takes most of a second: the tick
         # thread must not wait for it), then swap the model in under it
-        prepared = self.state.prepare_urdf(text)
-        with self._lock:
-            error = self.state.use_urdf(prepared)
-        self._report_urdf(error)
+        for io in self.chains:
+            prepared = io.state.prepare_urdf(text)
+            with self._lock:
+                error = io.state.use_urdf(prepared)
+            self._report_urdf(io, error)
 
-    def _report_urdf(self, error: str | None) -> None:
+    def _report_urdf(self, io: ChainOutputs, error: str | None) -> None:
         with self._lock:
-            model, robot_name = self.state.model, self.state.robot_name
+            model, robot_name = io.state.model, io.state.robot_name
         if error:
-            self._log.error(clean(error), throttle_duration_sec=LOG_THROTTLE_S)
+            self._log.error(clean(io.label + error), throttle_duration_sec=LOG_THROTTLE_S)
             return
         assert model is not None, "use_urdf keeps a model whenever it reports no error"
         c = model.chain
-        self._log.info(clean(f"model: {robot_name} {c.base_link} -> {c.tip_link}, "
+        self._log.info(clean(f"{io.label}model: {robot_name} {c.base_link} -> {c.tip_link}, "
                              f"{len(model.joint_names)} joints, "
                              f"{len(model.virtual_names)} virtual joints"))
         for note in model.notes:
-            (self._log.warning if note.severity == "warning" else self._log.info)(note)
+            (self._log.warning if note.severity == "warning" else self._log.info)(
+                f"{io.label}{note}")
         self._publish_config()
 
     # -- per tick (the joint_states thread) ---------------------------------------------------
-    def _prepare_outputs(self) -> None:
-        """Pre-serialised per-tick messages for the current model (names fixed per model)."""
-        model = self.state.model
-        self._out_model = model
-        # the element fields carried by each JointState array (schema: topic_slot)
-        self._slots = [(f.name, f.topic_slot) for f in (model.element_fields if model else ())
-                       if f.topic_slot in ("position", "velocity", "effort")]
-        effort = any(slot == "effort" for _, slot in self._slots)
-        self._joint_out = CdrJointStateOut(model.joint_names if model is not None else (),
-                                           effort)
-        self._geom_out = CdrJointStateOut(model.virtual_keys if model is not None else (),
-                                          effort)
-        self._scalar_names = [f.name for f in (model.tick_fields if model else ())]
-        self._scalars_out = CdrJointStateOut(self._scalar_names)
-        self._scalar = next((f.name for f in (model.tick_fields if model else ())
-                             if f.topic_slot == "data"), "lambda_min")
-
     def _on_batch(self, taken: list[tuple[bytes, dict]]) -> None:
         """The serialised joint_states messages of one wake-up, oldest first (called by the
         joint_states thread), each with the middleware's message info (send and receipt
         times, publisher sequence number): decoded, merged and evaluated in one batch by
-        :meth:`MonitorState.on_raw_batch`, then the per-tick messages of every tick
-        (``tick_topics: every``) or of the newest (``newest``) are published."""
+        :meth:`MonitorState.on_raw_batch` for each chain, then the per-tick messages of
+        every tick (``tick_topics: every``) or of the newest (``newest``) are published."""
         if not self._serial_kernels:
             # this thread runs the batch kernel on itself: numba's parallel pool costs more in
             # hand-overs than a wake-up's few dozen configurations gain on a shared 2-core
@@ -286,61 +330,43 @@ class MonitorNode(Node):
             numba.set_num_threads(1)  # per calling thread
             self._serial_kernels = True
         self.batches += 1
+        outs = []
+        rejected = []
         with self._lock:
-            state = self.state
             # by the local clock only: the publisher's may be another host's (InputLag);
             # one clock reading for the wake-up: its messages are processed together
-            now_ns, one = time.time_ns(), state.health.publishers == 1
+            now_ns, one = time.time_ns(), self.state.health.publishers == 1
             lag_of = self._input_lag
             batch = [(raw, lag_of(info, now_ns, one),
                       info.get("publication_sequence_number") if isinstance(info, dict)
                       else None) for raw, info in taken]
-            state.health.burst(len(taken))
-            result = state.on_raw_batch(batch, time.monotonic(), fallback=_rclpy_decode)
-            ticks = result.ticks
-            if ticks and state.config.tick_topics == "newest":
-                ticks = ticks[-1:]
-            if ticks and state.model is not self._out_model:
-                self._prepare_outputs()
-            out = [self._serialise(taken[k][0], m) for k, m in ticks]
-        if result.rejected is not None:
-            self._log.warning(f"joint_states rejected: {result.rejected}",
+            now = time.monotonic()
+            for io in self.chains:  # the same messages, merged and evaluated per chain
+                state = io.state
+                state.health.burst(len(taken))
+                result = state.on_raw_batch(batch, now, fallback=_rclpy_decode)
+                ticks = result.ticks
+                if ticks and state.config.tick_topics == "newest":
+                    ticks = ticks[-1:]
+                outs.append((io, [io.serialise(taken[k][0], m) for k, m in ticks]))
+                if result.rejected is not None:
+                    rejected.append(io.label + result.rejected)
+        for reason in rejected:
+            self._log.warning(f"joint_states rejected: {reason}",
                               throttle_duration_sec=LOG_THROTTLE_S)
-        for lam, joint, geom, scalars in out:
-            self._pub_lambda.publish(lam)
-            self._pub_joint.publish(joint)
-            self._pub_geometry.publish(geom)
-            self._pub_scalars.publish(scalars)
-
-    def _serialise(self, raw: bytes, m) -> tuple[bytes, bytes, bytes, bytes]:
-        """The four per-tick messages of one tick, stamped with its joint_states stamp."""
-        self._lambda_out.set(m[self._scalar])
-        sec, nanosec = (joint_state_cdr.read_stamp(raw) if raw[:2] == b"\x00\x01"
-                        else _rclpy_stamp(raw))
-        jm, gm, sm = self._joint_out, self._geom_out, self._scalars_out
-        jm.set_stamp(sec, nanosec)
-        gm.set_stamp(sec, nanosec)
-        sm.set_stamp(sec, nanosec)
-        for name, slot in self._slots:
-            getattr(jm, slot)[:] = m.joints(name)
-            getattr(gm, slot)[:] = m.virtual(name)
-        for k, name in enumerate(self._scalar_names):
-            sm.position[k] = m[name]
-        return self._lambda_out.data(), jm.data(), gm.data(), sm.data()
+        for io, out in outs:
+            io.publish(out)
 
     def _publish_config(self) -> None:
-        """The model's configuration on the latched ``~/config`` (when it changed)."""
-        with self._lock:
-            doc = self.state.config_document()
-        if doc is not None and doc != self._config_sent:
-            self._pub_config.publish(String(data=doc))
-            self._config_sent = doc
-            self.configs_published += 1
+        """Each chain's configuration on its latched ``config`` topic (when it changed)."""
+        for io in self.chains:
+            self.configs_published += io.publish_config(self._lock)
 
     def _on_lost(self, count: int) -> None:
         """The middleware reported ``count`` more joint_states lost."""
         with self._lock:
-            self.state.health.lost_events += count
+            for io in self.chains:
+                io.state.health.lost_events += count
 
     def _on_tick_error(self, exc: BaseException) -> None:
         self._log.error(clean(f"joint_states message not processed: {exc!r}"),
@@ -350,9 +376,12 @@ class MonitorNode(Node):
     def _publish_diagnostics(self) -> None:
         js = self._js
         publishers = js.get_publisher_count() if js is not None else -1
+        now = time.monotonic()
+        statuses = []
         with self._lock:
-            self.state.health.publishers = publishers
-            statuses = self.state.take_statuses(time.monotonic())
+            for io in self.chains:
+                io.state.health.publishers = publishers
+                statuses += io.state.take_statuses(now)
         out = DiagnosticArray()
         out.header.stamp = self.get_clock().now().to_msg()
         out.status = [to_msg(s) for s in statuses]
@@ -363,11 +392,6 @@ def _rclpy_decode(raw: bytes) -> tuple:
     """(names, positions) by rclpy's deserializer (encodings the fast decoder leaves out)."""
     msg = deserialize_message(raw, JointState)
     return msg.name, msg.position
-
-
-def _rclpy_stamp(raw: bytes) -> tuple[int, int]:
-    msg = deserialize_message(raw, JointState)
-    return msg.header.stamp.sec, msg.header.stamp.nanosec
 
 
 def to_msg(status: Status) -> DiagnosticStatus:
