@@ -7,6 +7,11 @@ truncation) and PNG plots (Figs. 7-12 style). The URDF is
 the recorded robot_description unless --urdf is given; base/tip default to the PR2 left arm's
 when the robot is the PR2 left arm. MCAP and SQLite3 (.db3) bags are read.
 
+--params FILE reads the chain and model parameters from a monitor params file (ROS 2 format,
+``/**: ros__parameters:``); with ``chains: [left, right]`` (a dual-arm robot) every chain is
+replayed, one output set per chain in OUT/<chain>/, and the summary is printed per chain.
+Options given on the command line apply to every chain.
+
 A truncated bag or a damaged chunk is read as far as it can be: summary.json's "read" and
 "notes" and a warning on stderr say what is missing; --strict makes that exit 1.
 
@@ -21,7 +26,7 @@ import argparse
 import sys
 
 from singularity_monitor.commands.common import add_model_arguments
-from singularity_monitor.errors import UsageError
+from singularity_monitor.errors import UsageError, one_line
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +45,58 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "margins.parquet (float64, zstd)")
     parser.add_argument("--progress", action="store_true",
                         help="show a progress bar on stderr even when it is not a terminal")
+    add_params_argument(parser)
     add_strict_argument(parser)
+
+
+def add_params_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--params", metavar="FILE",
+                        help="monitor params file (ros__parameters): the chain and model "
+                        "parameters; with chains: [left, right] each chain is replayed into "
+                        "OUT/<chain>/ (command-line options apply to every chain)")
+
+
+def chain_arguments(args: argparse.Namespace) -> dict[str, argparse.Namespace]:
+    """``{chain: arguments}`` of ``--params FILE`` (``{"": args}`` without it, or for a file
+    without ``chains``): the file's values for every model option the command line leaves
+    open. UsageError for a file that cannot be used."""
+    if not getattr(args, "params", None):
+        return {"": args}
+    import yaml
+
+    from singularity_monitor.live.chains import chain_configs_from_params
+
+    try:
+        with open(args.params, encoding="utf-8") as handle:
+            doc = yaml.safe_load(handle)
+        params = next(iter(doc.values()))["ros__parameters"]
+        configs = chain_configs_from_params(params)
+    except OSError as exc:
+        raise UsageError(f"--params {args.params}: {exc.strerror or exc}") from None
+    except (yaml.YAMLError, AttributeError, StopIteration, KeyError, TypeError) as exc:
+        raise UsageError(f"--params {args.params}: not a params file (/**: ros__parameters:"
+                         f" ...): {one_line(exc)}") from None
+    except ValueError as exc:  # ConfigError: a bad chain or value, named
+        raise UsageError(f"--params {args.params}: {exc}") from None
+    if len(configs) > 1 and (args.base or args.tip):
+        raise UsageError("--base and --tip set one chain: the params file has chains "
+                         f"{', '.join(configs)} (set <chain>.base_link there)")
+    out = {}
+    for chain, c in configs.items():
+        joint = list(c.joint_uncertainties) or float(c.joint_uncertainty)
+        file_values = {"base": c.base_link or None, "tip": c.tip_link or None,
+                       "lambda0": c.lambda_0, "reference": c.reference, "rows": c.rows,
+                       "length_scale": c.length_scale, "locations": list(c.locations),
+                       "joint_uncertainty": joint,
+                       "translation_uncertainty": c.translation_uncertainty,
+                       "rotation_uncertainty": c.rotation_uncertainty,
+                       "translation_range": c.translation_range}
+        ns = argparse.Namespace(**vars(args))
+        for key, value in file_values.items():
+            if getattr(ns, key, None) is None:
+                setattr(ns, key, value)
+        out[chain] = ns
+    return out
 
 
 def add_strict_argument(parser: argparse.ArgumentParser) -> None:
@@ -125,14 +181,45 @@ def model_factory(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from singularity_monitor.data import loss
-    from singularity_monitor.offline.replay import replay
+    from singularity_monitor.offline.replay import replay, replay_chains
 
-    result = replay(args.bag, args.out, model_factory(args), urdf_given=args.urdf is not None,
-                    joint_states_topic=args.joint_states,
-                    progress=args.progress or sys.stderr.isatty(),
-                    plot_locations=args.plot_location, plots=not args.no_plots,
-                    table_format="csv" if args.csv else "parquet")
+    options = dict(joint_states_topic=args.joint_states,
+                   progress=args.progress or sys.stderr.isatty(),
+                   plot_locations=args.plot_location, plots=not args.no_plots,
+                   table_format="csv" if args.csv else "parquet")
+    chains = chain_arguments(args)
+    if list(chains) == [""]:
+        one = chains[""]
+        result = replay(args.bag, args.out, model_factory(one), urdf_given=args.urdf is not None,
+                        **options)
+        print_summary(result)
+        return finish(result.summary["read"], args.strict)
+    factories = {c: naming_chain(c, model_factory(ns)) for c, ns in chains.items()}
+    results = replay_chains(args.bag, args.out, factories, urdf_given=args.urdf is not None,
+                            **options)
+    code = 0
+    for chain, result in results.items():
+        print(f"== chain {chain}")
+        print_summary(result)
+        code = max(code, finish(result.summary["read"], args.strict))
+    return code
+
+
+def naming_chain(chain: str, factory):
+    """``factory``, whose refusals (a link not in the URDF, a bad value) name the chain."""
+    def make(urdf_text, recorded=None):
+        try:
+            return factory(urdf_text, recorded)
+        except UsageError as exc:
+            raise UsageError(f"chain {chain!r}: {exc}") from None
+
+    return make
+
+
+def print_summary(result) -> None:
+    """The printed summary of one replay (one chain)."""
+    from singularity_monitor.data import loss
+
     s = result.summary
     lam = s["lambda_min"]
     print(f"{loss.describe(s['ticks'], s['messages'], s['gaps'], s['gaps']['recorder_lost'])}"
@@ -149,4 +236,3 @@ def run(args: argparse.Namespace) -> int:
     for note in s["notes"]:
         print(f"note: {note}")
     print("files: " + ", ".join(result.files))
-    return finish(s["read"], args.strict)

@@ -26,6 +26,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +52,7 @@ from singularity_monitor.offline.source import (
 from singularity_monitor.offline.summary import RunStats
 
 __all__ = ["Pass", "ReplayResult", "TABLE_FILES", "Trajectory", "bag_summary", "read_trajectory",
-           "replay", "run_config", "stream"]
+           "replay", "replay_chains", "run_config", "stream"]
 
 
 @dataclass
@@ -175,6 +176,32 @@ def replay(bag, out_dir, model_factory: ModelFactory, urdf_given: bool = False,
                               table_format)
         stage.commit()
     return ReplayResult(result.summary, out_dir, result.files)
+
+
+def replay_chains(bag, out_dir, factories: dict[str, ModelFactory], urdf_given: bool = False,
+                  **options) -> dict[str, ReplayResult]:
+    """:func:`replay` of several chains of one bag (a dual-arm robot's joint_states): one
+    output set per chain in ``out_dir/<chain>/``, each exactly what :func:`replay` writes for
+    that chain alone (the same merge, evaluation and summary: each chain's pass is one
+    single-chain replay, so the bag is read once per chain). The whole ``out_dir`` is staged
+    and swapped in at the end, as :func:`replay` does: a stop leaves every chain's earlier
+    outputs whole. ``options``: :func:`replay`'s keyword arguments."""
+    bag, out_dir = Path(bag), Path(out_dir)
+    args: dict[str, Any] = dict(joint_states_topic=None, progress=False, plot_locations=None,
+                                plots=True, block=BLOCK, uncertainty=None,
+                                table_format="parquet")
+    unknown = set(options) - set(args)
+    if unknown:
+        raise TypeError(f"unknown replay option(s): {', '.join(sorted(unknown))}")
+    args.update(options)
+    out = {}
+    with StagedDir(out_dir) as stage:
+        for chain, factory in factories.items():
+            (stage.path / chain).mkdir()
+            r = _replay_into(bag, stage.path / chain, factory, urdf_given, **args)
+            out[chain] = ReplayResult(r.summary, out_dir / chain, r.files)
+        stage.commit()
+    return out
 
 
 def _replay_into(bag: Path, out_dir: Path, model_factory: ModelFactory, urdf_given: bool,

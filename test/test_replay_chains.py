@@ -1,0 +1,106 @@
+"""replay of a dual-arm bag with several chains (issue 20 §2): ``--params FILE`` with
+``chains: [left, right]`` writes OUT/<chain>/, each equal to a one-chain replay of that arm.
+
+The bag is written here (BagWriter): the full PR2 (example-robot-data's, both arms) on
+robot_description, and joint_states carrying both arms, partly in one message and partly in
+per-arm messages (the merge per chain)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.serialization import serialize_message
+from robots import PR2_FULL, PinArm, pin_lambda_min
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from singularity_monitor.commands.main import main
+from singularity_monitor.core.urdf import parse_urdf
+from singularity_monitor.data.bag import BagWriter
+
+BASE = "torso_lift_link"
+TIPS = {"left": "l_gripper_tool_frame", "right": "r_gripper_tool_frame"}
+
+
+@pytest.fixture(scope="module")
+def dual_arm_bag(tmp_path_factory):
+    urdf = PR2_FULL.text()
+    robot = parse_urdf(urdf)
+    names = {c: list(robot.chain(BASE, tip).names) for c, tip in TIPS.items()}
+    bag = tmp_path_factory.mktemp("dual") / "bag"
+    rng = np.random.default_rng(20)
+    q0 = {c: rng.uniform(-1.0, 1.0, 7) for c in TIPS}
+    t0 = 1_700_000_000 * 10**9
+    with BagWriter(bag) as w:
+        w.add_topic("/robot_description", "std_msgs/msg/String")
+        w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+        w.write("/robot_description", serialize_message(String(data=urdf)), t0)
+        for k in range(40):
+            t = t0 + (k + 1) * 10**7
+            qs = {c: q0[c] + 0.03 * k * np.arange(1, 8) / 7 for c in TIPS}
+            parts = ([("left", "right")] if k % 3 else [("left",), ("right",)])
+            for n, part in enumerate(parts):
+                msg = JointState()
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t + n * 1000, 10**9)
+                msg.name = [j for c in part for j in names[c]] + ["torso_lift_joint"]
+                msg.position = [float(x) for c in part for x in qs[c]] + [0.05]
+                w.write("/joint_states", serialize_message(msg), t + n * 1000)
+    return bag, urdf, names
+
+
+def params_file(path, **chain_extra):
+    chains = {c: {"base_link": BASE, "tip_link": tip} for c, tip in TIPS.items()}
+    for c, extra in chain_extra.items():
+        chains[c].update(extra)
+    doc = {"/**": {"ros__parameters": {"chains": list(TIPS), "lambda_0": 0.02,
+                                       "joint_uncertainty": 0.1, **chains}}}
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def test_replay_of_both_arms_equals_a_one_chain_replay_of_each(dual_arm_bag, tmp_path, capsys):
+    bag, urdf, names = dual_arm_bag
+    params = params_file(tmp_path / "both.yaml", right={"lambda_0": 0.005})
+    out = tmp_path / "both"
+    assert main(["replay", str(bag), "--out", str(out), "--params", str(params), "--csv",
+                 "--no-plots"]) == 0
+    printed = capsys.readouterr().out
+    assert "== chain left" in printed and "== chain right" in printed
+    for chain, tip in TIPS.items():
+        one = tmp_path / f"one_{chain}"
+        lam0 = "0.005" if chain == "right" else "0.02"
+        assert main(["replay", str(bag), "--out", str(one), "--base", BASE, "--tip", tip,
+                     "--lambda0", lam0, "--joint-uncertainty", "0.1", "--csv",
+                     "--no-plots"]) == 0
+        assert (out / chain / "margins.csv").read_bytes() == (one / "margins.csv").read_bytes()
+        got = json.loads((out / chain / "summary.json").read_text())
+        want = json.loads((one / "summary.json").read_text())
+        for key in ("ticks", "messages", "lambda_min", "lambda_0", "bottleneck_joint",
+                    "bottleneck_virtual_joint"):
+            assert got[key] == want[key], (chain, key)
+        assert got["ticks"] == 40 and got["lambda_0"] == float(lam0)
+    # and the numbers are Pinocchio's: the first tick of each arm
+    rows = {c: (out / c / "margins.csv").read_text().splitlines() for c in TIPS}
+    rng = np.random.default_rng(20)
+    q0 = {c: rng.uniform(-1.0, 1.0, 7) for c in TIPS}
+    for chain, tip in TIPS.items():
+        header = rows[chain][0].split(",")
+        first = dict(zip(header, rows[chain][1].split(",")))
+        want = pin_lambda_min(PinArm(urdf, BASE, tip, names[chain]), q0[chain], "spatial",
+                              [0, 1, 2, 3, 4, 5])
+        assert float(first["lambda_min"]) == pytest.approx(want, rel=1e-8)  # 10 digits
+
+
+def test_a_bad_chain_in_the_params_file_is_one_line(dual_arm_bag, tmp_path, capsys):
+    bag, _, _ = dual_arm_bag
+    params = params_file(tmp_path / "bad.yaml", right={"tip_link": "r_nowhere"})
+    assert main(["replay", str(bag), "--out", str(tmp_path / "o"), "--params", str(params),
+                 "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "chain 'right': link 'r_nowhere'" in err, err
+    params = params_file(tmp_path / "unset.yaml", left={"tip_link": ""})
+    assert main(["replay", str(bag), "--out", str(tmp_path / "o"), "--params", str(params),
+                 "--no-plots"]) == 2
+    assert "chain 'left': set left.base_link and left.tip_link" in capsys.readouterr().err
