@@ -104,3 +104,23 @@ def test_a_bad_chain_in_the_params_file_is_one_line(dual_arm_bag, tmp_path, caps
     assert main(["replay", str(bag), "--out", str(tmp_path / "o"), "--params", str(params),
                  "--no-plots"]) == 2
     assert "chain 'left': set left.base_link and left.tip_link" in capsys.readouterr().err
+
+
+def test_validate_of_both_arms_equals_a_one_chain_validate_of_each(dual_arm_bag, tmp_path,
+                                                                    capsys):
+    bag, _, _ = dual_arm_bag
+    params = params_file(tmp_path / "both.yaml")
+    out = tmp_path / "both"
+    assert main(["validate", str(bag), "--out", str(out), "--params", str(params),
+                 "--exact-steps", "3", "--no-plots"]) == 0
+    assert "== chain right" in capsys.readouterr().out
+    for chain, tip in TIPS.items():
+        one = tmp_path / f"one_{chain}"
+        assert main(["validate", str(bag), "--out", str(one), "--base", BASE, "--tip", tip,
+                     "--lambda0", "0.02", "--joint-uncertainty", "0.1", "--exact-steps", "3",
+                     "--no-plots"]) == 0
+        got = json.loads((out / chain / "summary.json").read_text())
+        want = json.loads((one / "summary.json").read_text())
+        got.pop("files", None), want.pop("files", None)
+        assert json.dumps(got, sort_keys=True, default=str).replace(str(out / chain), "OUT") \
+            == json.dumps(want, sort_keys=True, default=str).replace(str(one), "OUT"), chain

@@ -6,7 +6,8 @@ each bound and reports whether lambda_min enters the singular region (Figs. 9, 1
 exact margins (certified root isolation, docs/derivation.md §1) at the bottleneck steps and on an
 even subsample of the trajectory, with first-order/exact ratios, certified radii checked
 against them and the uncertainty box over every tick. Writes OUT/summary.json, plots and
-OUT/report.html (all of it on one self-contained page).
+OUT/report.html (all of it on one self-contained page). With --params FILE holding
+``chains: [left, right]`` (a dual-arm robot) each chain is validated into OUT/<chain>/.
 
 Example:
   python -m singularity_monitor validate --out validate_out
@@ -19,9 +20,12 @@ import sys
 from singularity_monitor.commands.argtypes import positive_float, positive_int
 from singularity_monitor.commands.replay import (
     add_bag_arguments,
+    add_params_argument,
     add_strict_argument,
+    chain_arguments,
     finish,
     model_factory,
+    naming_chain,
 )
 
 
@@ -37,21 +41,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     parser.add_argument("--progress", action="store_true", help="show a progress bar over the "
                         "exact-margin steps on stderr even when it is not a terminal")
+    add_params_argument(parser)
     add_strict_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    chains = chain_arguments(args)
+    code = 0
+    for chain, ns in chains.items():
+        if chain:
+            print(f"== chain {chain}")
+        out = Path(args.out) / chain if chain else Path(args.out)
+        factory = naming_chain(chain, model_factory(ns)) if chain else model_factory(ns)
+        code = max(code, _validate_one(ns, factory, out))
+    return code
+
+
+def _validate_one(args: argparse.Namespace, factory, out) -> int:
     from singularity_monitor import resources
     from singularity_monitor.offline.replay import read_trajectory
     from singularity_monitor.offline.validate import format_table, validate
 
     bag = args.bag or str(resources.reference_bag())
-    traj = read_trajectory(bag, model_factory(args), urdf_given=args.urdf is not None,
+    traj = read_trajectory(bag, factory, urdf_given=args.urdf is not None,
                            joint_states_topic=args.joint_states)
-    result = validate(traj, args.out, exact_steps=args.exact_steps, range_rot=args.range_rot,
+    result = validate(traj, out, exact_steps=args.exact_steps, range_rot=args.range_rot,
                       range_trans=traj.model.settings.uncertainty.translation_range,
                       plots=not args.no_plots,
                       progress=args.progress or sys.stderr.isatty())
     print(format_table(result.summary))
-    print(f"files in {args.out}: " + ", ".join(result.files))
+    print(f"files in {out}: " + ", ".join(result.files))
     return finish(traj.info["read"], args.strict)
