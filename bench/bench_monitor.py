@@ -3,6 +3,7 @@ a plain rclpy node that does no computation (the floor).
 
     AMENT_PREFIX_PATH=$PWD/.venv PYTHONPATH=$PWD .venv/bin/python bench/bench_monitor.py \
         [--rate 1000] [--duration 30] [-p tick_period:=0] [--starve 2] [--no-floor]
+        [--chains both]
 
 The monitor runs config/monitor.yaml (PR2 left arm, certified radii every tick, exact margins
 and witness at 10 Hz) plus the ``-p`` overrides. The floor (unless ``--no-floor``) runs at the
@@ -21,6 +22,12 @@ publishing joint_states to receiving ``~/scalars`` with that stamp (``~/lambda_m
 unstamped; ``~/scalars`` is published right after it for the same tick), and the age of the
 pose behind the newest ``~/scalars`` received, sampled every 10 ms (now - its stamp). Both
 include two DDS hops and this process's own delays (it shares the cores with the node).
+
+``--chains both`` (issue 20 §2) runs the full PR2 (example-robot-data's, both arms) twice on
+the same joint_states carrying both arms' 14 joints: first the one-chain node on the left arm,
+then one node monitoring both arms (``chains: [left, right]``); it prints both reports and the
+two CPU figures side by side with their ratio (target <= 1.3x). Ticks, skips and latency are
+the left chain's (``~/left/scalars``, ``<node>: left lambda_min``) in the two-arm run.
 
 Targets (issue 18): every message ticked or counted as skipped (ticked, unstarved); monitor
 CPU <= 20 % of a core with the default tick_period and below the floor's; p99 latency <=
@@ -126,7 +133,37 @@ def main() -> int:
     ap.add_argument("--no-floor", action="store_true", help="no plain rclpy node beside it")
     ap.add_argument("--package-root", type=Path, default=REPO,
                     help="the checkout whose monitor runs (default: this one)")
+    ap.add_argument("--chains", choices=("left", "both"), default="left",
+                    help="left: the package's PR2 left arm (default); both: the full PR2, one "
+                    "arm then both arms in one node, CPU side by side")
     a = ap.parse_args()
+    if a.chains == "left":
+        return measure(a, "left")[0]
+    code, one = measure(a, "one")
+    print()
+    code2, both = measure(a, "both")
+    ratio = both / one if one > 0 else float("nan")
+    print(f"\nnode CPU, full PR2, joint_states of both arms at {a.rate:g} Hz "
+          f"(load {os.getloadavg()[0]:.1f}):")
+    print(f"  one arm (left): {one:.1f} %   both arms: {both:.1f} %   ratio {ratio:.2f}")
+    print(f"target {'met    ' if ratio <= 1.3 else 'NOT met'}: both arms <= 1.3 x one arm")
+    return max(code, code2)
+
+
+def full_pr2_text() -> str:
+    """example-robot-data's PR2 (both arms)."""
+    for base in sys.path:
+        path = Path(base) / "cmeel.prefix/share/example-robot-data/robots/pr2_description/urdf"
+        if (path / "pr2.urdf").is_file():
+            return (path / "pr2.urdf").read_text()
+    raise SystemExit("--chains both needs example-robot-data (the full PR2 URDF)")
+
+
+
+
+def measure(a: argparse.Namespace, mode: str) -> tuple[int, float]:
+    """One run: ``mode`` left (the package's left-arm URDF), one (full PR2, left arm) or
+    both (full PR2, both arms); (exit code, node CPU %)."""
 
     import rclpy
     from builtin_interfaces.msg import Time
@@ -142,8 +179,11 @@ def main() -> int:
 
     root = a.package_root.resolve()
     env = dict(os.environ, PYTHONPATH=str(root))
+    # both arms: config/pr2_both_arms.yaml over monitor.yaml (the same other parameters)
+    extra = ["--params-file", str(root / "config" / "pr2_both_arms.yaml")] \
+        if mode == "both" else []
     proc = subprocess.Popen([sys.executable, "-m", "singularity_monitor", "monitor", "--ros-args",
-                             "--params-file", str(root / "config" / "monitor.yaml"),
+                             "--params-file", str(root / "config" / "monitor.yaml"), *extra,
                              *[x for p in a.param for x in ("-p", p)]],
                             cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
@@ -157,9 +197,14 @@ def main() -> int:
     node = rclpy.create_node("bench_monitor", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    chain = load_urdf(resources.pr2_urdf()).chain("torso_lift_link", "l_gripper_tool_frame")
+    urdf = resources.pr2_urdf().read_text() if mode == "left" else full_pr2_text()
+    robot = load_urdf(urdf)
+    names = list(robot.chain("torso_lift_link", "l_gripper_tool_frame").names)
+    if mode != "left":  # both arms on joint_states, whichever the node monitors
+        names += robot.chain("torso_lift_link", "r_gripper_tool_frame").names
+    prefix, task = ("left/", "left ") if mode == "both" else ("", "")
     latched = node.create_publisher(String, "robot_description", qos.ROBOT_DESCRIPTION_QOS)
-    latched.publish(String(data=resources.pr2_urdf().read_text()))
+    latched.publish(String(data=urdf))
     js = node.create_publisher(JointState, "joint_states", qos.TICK_QOS)
     latency: list[int] = []
     ages: list[int] = []
@@ -175,17 +220,18 @@ def main() -> int:
             received[0] += 1
             latency.append(now - stamp)
 
-    node.create_subscription(JointState, "/singularity_monitor/scalars", on_tick, qos.TICK_QOS)
+    scalars = f"/singularity_monitor/{prefix}scalars"
+    node.create_subscription(JointState, scalars, on_tick, qos.TICK_QOS)
     windows: list[tuple[float, int, int, float]] = []
     skipped: list[tuple[float, int]] = []
 
     def on_diag(arr: DiagnosticArray) -> None:
         for s in arr.status:
             values = {k.key: k.value for k in s.values}
-            if s.name == "singularity_monitor: lambda_min":
+            if s.name == f"singularity_monitor: {task}lambda_min":
                 late = float(values.get("late_s") or 0.0)
                 windows.append((time.monotonic(), int(values["ticks"]), s.level[0], late))
-            elif s.name == "singularity_monitor: inputs":
+            elif s.name == f"singularity_monitor: {task}inputs":
                 skipped.append((time.monotonic(), int(values.get("skipped", 0))))
 
     node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
@@ -201,18 +247,19 @@ def main() -> int:
     try:
         end = time.monotonic() + 300  # a cold numba cache compiles for minutes on a busy box
         while not (js.get_subscription_count() and node.count_publishers(
-                "/singularity_monitor/scalars")):
+                scalars)):
             if time.monotonic() > end or proc.poll() is not None:
                 print("monitor did not come up:", proc.stderr.read() if proc.poll() else "")
-                return 1
+                return 1, 0.0
             time.sleep(0.05)
         if floor is not None and floor.stdout.readline().strip() != "ready":
             print("floor node did not come up")
-            return 1
+            return 1, 0.0
         msg = JointState()
-        msg.name = chain.names
-        base = np.array([0.3, 0.2, 0.5, -1.2, 0.4, -0.8, 0.1])
+        msg.name = names
+        base = np.resize([0.3, 0.2, 0.5, -1.2, 0.4, -0.8, 0.1], len(names))
         period = 1.0 / a.rate
+        phase = np.arange(len(names))
 
         def run(seconds: float) -> int:
             n, t0 = 0, time.monotonic()
@@ -227,7 +274,7 @@ def main() -> int:
                 if measuring.is_set() and now >= next_age and newest[0]:
                     ages.append(time.time_ns() - newest[0])
                     next_age = now + 0.01
-                msg.position = (base + 0.3 * np.sin(0.5 * n * period + np.arange(7))).tolist()
+                msg.position = (base + 0.3 * np.sin(0.5 * n * period + phase)).tolist()
                 ns = time.time_ns()
                 msg.header.stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
                 js.publish(msg)
@@ -258,7 +305,10 @@ def main() -> int:
         cpu = 100.0 * (cpu1 - cpu0) / (t1 - t0)
         fcpu = 100.0 * (fcpu1 - fcpu0) / (t1 - t0)
         params = " ".join(a.param) or "defaults"
-        print(f"rate {a.rate:g} Hz for {a.duration:g} s (PR2 left arm, 7 joints, 48 virtual, "
+        what = {"left": "PR2 left arm, 7 joints, 48 virtual",
+                "one": "full PR2, left arm of both on joint_states",
+                "both": "full PR2, both arms (chains: [left, right])"}[mode]
+        print(f"rate {a.rate:g} Hz for {a.duration:g} s ({what}, "
               f"certified radii), {params}, tick_period {tick_period:g} s, "
               f"{a.starve} busy processes, load {os.getloadavg()[0]:.1f}")
         print(f"published joint_states  : {published} ({published / a.duration:.0f} Hz reached)")
@@ -298,7 +348,7 @@ def main() -> int:
                 checks["CPU below the floor's"] = cpu < fcpu
         for name, ok in checks.items():
             print(f"target {'met    ' if ok else 'NOT met'}: {name}")
-        return 0
+        return 0, cpu
     finally:
         for p in busy:
             p.kill()

@@ -164,3 +164,32 @@ def test_chain_parameters_change_at_run_time_and_bad_ones_are_refused(ros_contex
         assert r.successful and all(io.state.model.settings.lambda_0 == 0.03 for io in mon.chains)
     finally:
         mon.destroy_node()
+
+
+def test_the_example_params_file_starts_both_arms(urdf_text):
+    """config/pr2_both_arms.yaml through rcl's own params-file parser (nested chain keys)."""
+    import rclpy
+    from paths import REPO
+
+    from singularity_monitor.live.chains import chain_configs_from_params
+
+    path = REPO / "config" / "pr2_both_arms.yaml"
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=["--ros-args", "--params-file", str(path)])
+    try:
+        mon = MonitorNode(NAME, context=ctx, parameter_overrides=[
+            Parameter("robot_description", value=urdf_text)])
+        try:
+            got = {io.name: (io.state.model.chain.base_link, io.state.model.chain.tip_link,
+                             io.state.model.settings.uncertainty.translation)
+                   for io in mon.chains}
+        finally:
+            mon.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    want = {c: (BASE, tip, 0.1) for c, tip in TIPS.items()}
+    assert got == want
+    import yaml
+    offline = chain_configs_from_params(yaml.safe_load(path.read_text())["/**"]["ros__parameters"])
+    assert {c: (k.base_link, k.tip_link, k.translation_uncertainty)
+            for c, k in offline.items()} == want
