@@ -22,6 +22,12 @@ lambda_min ..., position = their values), these three stamped with the source jo
 stamp; and the latched ``~/config`` (std_msgs/String, JSON: the configuration the margins are
 computed with, on every model change). See docs/monitor.md.
 
+Several chains (``chains: [left, right]``, :mod:`singularity_monitor.live.chains`): one
+:class:`~singularity_monitor.ros.chain_outputs.ChainOutputs` (a MonitorState and publishers)
+per chain, topics ``~/<chain>/...``, statuses ``<node>: <chain> <task>``; the one
+joint_states subscription feeds every chain the same batch (docs/monitor.md, "Several
+chains").
+
 Threads: joint_states is not served by the executor. A thread owned by the node
 (:class:`~singularity_monitor.ros.fast_io.DedicatedSubscription`) waits on a wait set holding
 only that subscription (plus a stop guard condition), sleeps ``tick_period`` between
