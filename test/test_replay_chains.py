@@ -124,3 +124,24 @@ def test_validate_of_both_arms_equals_a_one_chain_validate_of_each(dual_arm_bag,
         got.pop("files", None), want.pop("files", None)
         assert json.dumps(got, sort_keys=True, default=str).replace(str(out / chain), "OUT") \
             == json.dumps(want, sort_keys=True, default=str).replace(str(one), "OUT"), chain
+
+
+def test_fleet_of_both_arms_gives_each_chain_its_replay_minimum(dual_arm_bag, tmp_path,
+                                                                capsys):
+    import csv
+
+    bag, _, _ = dual_arm_bag
+    params = params_file(tmp_path / "both.yaml")
+    out = tmp_path / "fleet"
+    assert main(["fleet", str(bag), "--out", str(out), "--params", str(params),
+                 "--workers", "1"]) == 0
+    assert "== chain right" in capsys.readouterr().out
+    for chain, tip in TIPS.items():
+        one = tmp_path / f"one_{chain}"
+        assert main(["replay", str(bag), "--out", str(one), "--base", BASE, "--tip", tip,
+                     "--lambda0", "0.02", "--joint-uncertainty", "0.1", "--no-plots"]) == 0
+        want = json.loads((one / "summary.json").read_text())
+        with open(out / chain / "fleet_summary.csv", newline="") as handle:
+            (row,) = list(csv.DictReader(handle))
+        assert float(row["lambda_min"]) == pytest.approx(want["lambda_min"]["min"], rel=1e-9)
+        assert int(row["ticks"]) == want["ticks"] == 40

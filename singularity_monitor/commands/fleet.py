@@ -6,7 +6,9 @@ Bags are directories or .mcap files, as paths, globs or fsspec URLs (file://, s3
 By default an embedded Dask LocalCluster with one worker process per core runs the work
 (nothing to start); --scheduler uses an existing cluster, whose workers must see --out at the
 same path. A bag with more than --max-ticks joint_states messages is split into chunk ranges
-that merge exactly into what replay gives. A bag that cannot be read is one row with its error;
+that merge exactly into what replay gives. --params FILE with ``chains: [left, right]`` (a fleet
+of dual-arm robots) runs the fleet once per chain into OUT/<chain>/ on the same cluster, as
+replay --params does. A bag that cannot be read is one row with its error;
 the others go on. Re-running skips every bag whose output is complete and current (same bag
 bytes, same options), so an interrupted run resumes.
 
@@ -25,6 +27,7 @@ import sys
 
 from singularity_monitor.commands.argtypes import positive_int
 from singularity_monitor.commands.common import add_model_arguments
+from singularity_monitor.commands.replay import add_params_argument, chain_arguments
 from singularity_monitor.errors import UsageError
 
 
@@ -53,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strict", action="store_true",
                         help="exit 1 when a bag could not be read or was read damaged "
                         "(truncated, damaged chunks); default: exit 0 whatever the bags held")
+    add_params_argument(parser)
 
 
 def _chains(items: list[str]) -> dict[str, tuple[str, str]]:
@@ -68,7 +72,7 @@ def _chains(items: list[str]) -> dict[str, tuple[str, str]]:
 
 #: options of the fleet command that do not decide a bag's output
 _FLEET_ONLY = {"bags", "out", "scheduler", "workers", "max_ticks", "chain", "progress",
-               "strict", "command", "ros_args", "joint_states"}
+               "strict", "command", "ros_args", "joint_states", "params"}
 
 
 def fleet_options(args: argparse.Namespace):
@@ -125,21 +129,43 @@ def client_for(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from singularity_monitor.commands.replay import naming_chain
     from singularity_monitor.offline.fleet import run_fleet
     from singularity_monitor.offline.fleet.bags import find_bags
-    from singularity_monitor.offline.fleet.summary import primary_field, ranked
 
-    options = fleet_options(args)
+    options = {}
+    for chain, ns in chain_arguments(args).items():
+        try:
+            options[chain] = fleet_options(ns)
+        except UsageError as exc:
+            raise UsageError(f"chain {chain!r}: {exc}" if chain else str(exc)) from None
+        if chain:
+            options[chain].model_factory = naming_chain(chain, options[chain].model_factory)
     bags = find_bags(args.bags)  # a glob that matches nothing: one line before any cluster
     client = client_for(args)
+    code = 0
     try:
-        result = run_fleet(bags, args.out, options, client,
-                           progress=args.progress or sys.stderr.isatty(), found=True)
+        for chain, chain_options in options.items():
+            result = run_fleet(bags, Path(args.out) / chain if chain else args.out,
+                               chain_options, client,
+                               progress=args.progress or sys.stderr.isatty(), found=True)
+            if chain:
+                print(f"== chain {chain}")
+            code = max(code, report(result, args.strict))
     finally:
         cluster = client.cluster
         client.close()
         if cluster is not None and not args.scheduler:
             cluster.close()
+    return code
+
+
+def report(result, strict: bool) -> int:
+    """The printed summary of one fleet run (one chain); its exit code."""
+    from singularity_monitor.offline.fleet.summary import primary_field, ranked
+
     rows = result.rows
     print(f"{len(rows)} bags: {result.count('computed')} computed, {result.count('skipped')} "
           f"up to date, {result.count('failed')} could not be read -> {result.out}")
@@ -155,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     print("files: " + ", ".join(result.files) + ", margins/, bags/")
     damaged = [r for r in rows if not r.get("error") and (r.get("truncated")
                                                           or r.get("chunks_damaged"))]
-    if args.strict and (result.count("failed") or damaged):
+    if strict and (result.count("failed") or damaged):
         print(f"--strict: {result.count('failed')} bag(s) could not be read, {len(damaged)} "
               "read damaged", file=sys.stderr)
         return 1
