@@ -231,3 +231,50 @@ def test_layouts_for_a_params_file_written_by_describe(tmp_path, capsys):
     joints = f"/{DEFAULT_NODE_NAME}/joint_margins"
     assert {e for e, f in curves[joints] if f == "effort"} == {"FL_HAA", "FL_HFE", "FL_KFE"}
     capsys.readouterr()
+
+
+def test_layouts_of_a_two_chain_params_file_name_what_that_node_publishes(ros_context, tmp_path):
+    """Issue 20 §4 with §2: for config/pr2_both_arms.yaml (chains: [left, right]) the files
+    name each chain's topics as the real two-chain node creates them (~/left/..., ~/right/...),
+    each chain's elements as the URDF loader reads that arm, one PlotJuggler tab per chain, and
+    every status the node publishes."""
+    from robots import PR2_FULL
+
+    from singularity_monitor.core.urdf import load_urdf
+
+    gen = _generator()
+    urdf = tmp_path / "pr2.urdf"
+    urdf.write_text(PR2_FULL.text(), encoding="utf-8")
+    assert gen.main(["--params", str(REPO / "config" / "pr2_both_arms.yaml"), "--urdf", str(urdf),
+                     "--out", str(tmp_path / "out")]) == 0
+    files = {p.name: p.read_text(encoding="utf-8") for p in (tmp_path / "out").iterdir()}
+    params = yaml.safe_load((REPO / "config" / "pr2_both_arms.yaml").read_text())["/**"]
+    params = params["ros__parameters"]
+    tips = {c: params[c]["tip_link"] for c in params["chains"]}
+    mon = monitor.MonitorNode(context=ros_context, parameter_overrides=[
+        Parameter("robot_description", value=PR2_FULL.text()),
+        Parameter("chains", value=list(tips)), Parameter("base_link", value=params["base_link"]),
+        Parameter("exact_rate", value=0.0)] + [
+        Parameter(f"{c}.tip_link", value=t) for c, t in tips.items()])
+    try:
+        published = {p.topic_name for p in mon.publishers}
+        curves, selected = _plotjuggler(files["plotjuggler_monitor.xml"])
+        assert selected - {monitor.DIAGNOSTICS_TOPIC} <= published
+        for chain, tip in tips.items():
+            mine = {mon.resolve_topic_name(f"~/{chain}/{t[2:]}") for t in TICK_TOPICS}
+            assert mine <= selected, chain  # every per-tick topic of the chain is plotted
+            joints = load_urdf(str(urdf)).chain(params["base_link"], tip).names
+            topic = mon.resolve_topic_name(f"~/{chain}/joint_margins")
+            assert [e for e, f in curves[topic] if f == "position"] == list(joints)
+        root = ET.fromstring(files["plotjuggler_monitor.xml"])
+        assert [t.get("tab_name") for t in root.iter("Tab")] == \
+            [f"singularity_monitor {c}" for c in tips]
+        fox = json.loads(files["foxglove_monitor.json"])
+        paths = {p["value"].partition(".")[0] for c in fox["configById"].values()
+                 for p in c.get("paths", [])}
+        assert paths == selected - {monitor.DIAGNOSTICS_TOPIC}
+        agg = yaml.safe_load(files["diagnostic_aggregator.yaml"])["analyzers"]["ros__parameters"]
+        sent = {s.name for io in mon.chains for s in io.state.take_statuses(0.0)}
+        assert set(agg[mon.get_name()]["expected"]) == sent and len(sent) == 10
+    finally:
+        mon.destroy_node()

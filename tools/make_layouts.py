@@ -20,6 +20,11 @@ node_name and namespace), run this with --params (a params file, e.g. describe's
   python tools/make_layouts.py                       # regenerate config/ (the tests check it)
   python tools/make_layouts.py --params my_arm.yaml --namespace /left --out my_layouts
   python tools/make_layouts.py --urdf arm.urdf --base base_link --tip tool0 --out my_layouts
+  python tools/make_layouts.py --params config/pr2_both_arms.yaml --out pr2_layouts
+
+A params file with ``chains: [left, right]`` (several chains in one monitor, docs/monitor.md)
+gives one PlotJuggler tab and one Foxglove column per chain on ``~/<chain>/...``, and the
+aggregator expects every chain's statuses (``<node>: <chain> <task>``).
 """
 from __future__ import annotations
 
@@ -37,9 +42,12 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from singularity_monitor import resources  # noqa: E402
+from singularity_monitor.errors import ConfigError  # noqa: E402
 from singularity_monitor.live import diagnostics  # noqa: E402
+from singularity_monitor.live.chains import chain_configs_from_params, status_task  # noqa: E402
 from singularity_monitor.live.monitor_state import DEFAULT_NODE_NAME, MonitorConfig, MonitorState  # noqa: E402
 from singularity_monitor.ros import monitor  # noqa: E402
+from singularity_monitor.ros.chain_outputs import chain_topic  # noqa: E402
 
 FILES = {"plotjuggler": "plotjuggler_monitor.xml", "foxglove": "foxglove_monitor.json",
          "aggregator": "diagnostic_aggregator.yaml"}
@@ -80,17 +88,20 @@ COLORS = ["#1f77b4", "#d62728", "#1ac938", "#ff7f0e", "#f14cc1", "#9467bd", "#17
 
 @dataclass(frozen=True)
 class Names:
-    """What the layouts name: the node (name, namespace) and its elements and scalars."""
+    """What the layouts name: the node (name, namespace), the chain ("" for the one-chain
+    node) and its elements and scalars."""
 
     elements: dict[str, list[str]]
     node: str = DEFAULT_NODE_NAME
     namespace: str = ""
+    chain: str = ""
 
     def resolve(self, topic: str) -> str:
-        """A node-relative (~/x) or relative name as ROS resolves it for this node."""
+        """A node-relative (~/x: the chain's ~/<chain>/x) or relative name as ROS resolves it
+        for this node."""
         ns = "/" + self.namespace.strip("/") if self.namespace.strip("/") else ""
         if topic.startswith("~/"):
-            return f"{ns}/{self.node}/{topic[2:]}"
+            return f"{ns}/{self.node}/{chain_topic(self.chain, topic)[2:]}"
         return topic if topic.startswith("/") else f"{ns}/{topic}"
 
 
@@ -114,19 +125,40 @@ def _params(path: Path) -> dict:
 def elements(urdf: Path | None = None, base: str | None = None, tip: str | None = None,
              params_file: Path | None = None) -> dict[str, list[str]]:
     """The element names the node puts in its JointState outputs (joints, virtual joints) and
-    the tick fields of ~/scalars, from the node's own state."""
+    the tick fields of ~/scalars, from the node's own state (the first chain of a params file
+    with ``chains``)."""
+    return next(iter(chain_elements(urdf, base, tip, params_file).values()))
+
+
+def chain_elements(urdf: Path | None = None, base: str | None = None, tip: str | None = None,
+                   params_file: Path | None = None) -> dict[str, dict[str, list[str]]]:
+    """:func:`elements` of every chain of the params file, by chain name ("" for a file
+    without ``chains``), each chain's configuration by the node's own rule
+    (live/chains.py); --base/--tip apply to a one-chain file only."""
+    params = _params(params_file or resources.config_file("monitor.yaml"))
+    try:
+        configs = chain_configs_from_params(params)
+    except (ConfigError, ValueError) as exc:
+        _fail(str(exc))
+    if base or tip:
+        if "" not in configs:
+            _fail("--base/--tip pick the chain of a one-chain params file; this one has chains "
+                  f"({', '.join(configs)})")
+        values = dict(configs[""].values(), **{k: v for k, v in (("base_link", base),
+                                                                 ("tip_link", tip)) if v})
+        try:
+            configs = {"": MonitorConfig.from_values(values)}
+        except (ConfigError, ValueError) as exc:
+            _fail(str(exc))
+    text = params.get("robot_description") or None
+    return {name: _config_elements(config, urdf, text, name) for name, config in configs.items()}
+
+
+def _config_elements(config: MonitorConfig, urdf: Path | None, text: str | None, chain: str
+                     ) -> dict[str, list[str]]:
     from singularity_monitor.core.urdf import UrdfError, read_urdf_file
 
-    params = _params(params_file or resources.config_file("monitor.yaml"))
-    known = {s.name for s in MonitorConfig.specs()}
-    values = {k: tuple(v) if isinstance(v, list) else v for k, v in params.items() if k in known}
-    values.update({k: v for k, v in (("base_link", base), ("tip_link", tip)) if v})
-    text = values.pop("robot_description", "") or None
-    try:
-        config = MonitorConfig(**values)
-    except ValueError as exc:
-        _fail(str(exc))
-    state = MonitorState(config)
+    state = MonitorState(config.with_values(robot_description=""))
     if urdf is not None or text is None:
         try:
             text = read_urdf_file(str(urdf or resources.pr2_urdf())).decode("utf-8")
@@ -134,7 +166,7 @@ def elements(urdf: Path | None = None, base: str | None = None, tip: str | None 
             _fail(str(exc))
     error = state.set_robot_description(text)
     if state.model is None:
-        _fail(str(error))
+        _fail(f"chain {chain!r}: {error}" if chain else str(error))
     virtual = list(state.model.virtual_keys)
     return {"joints": list(state.model.joint_names), "virtual": virtual,
             "translations": [v for v in virtual if v.rsplit("/", 1)[1].startswith("t")],
@@ -174,12 +206,29 @@ def _sizes(count: int) -> str:
     return ";".join([f"{1 / count:.6f}"] * count)
 
 
-def plotjuggler(names: Names) -> str:
-    layout = list(rows(names))
+def plotjuggler(chains: Names | list[Names]) -> str:
+    """The PlotJuggler layout: one tab per chain."""
+    chains = chains if isinstance(chains, list) else [chains]
     lines = ["<?xml version='1.0' encoding='UTF-8'?>",
              "<!-- Generated by tools/make_layouts.py: edit ROWS there, not this file. -->",
-             "<root>", ' <tabbed_widget name="Main Window" parent="main_window">',
-             ' <Tab containers="1" tab_name="singularity_monitor">', "  <Container>",
+             "<root>", ' <tabbed_widget name="Main Window" parent="main_window">']
+    for names in chains:
+        lines += _plotjuggler_tab(names)
+    lines += [' <currentTabIndex index="0"/>', " </tabbed_widget>",
+              " <use_relative_time_offset enabled=\"1\"/>", " <Plugins>",
+              '  <plugin ID="ROS2 Topic Subscriber">', "   <selected_topics>"]
+    topics = sorted({names.resolve(plot[1]) for names in chains for plot in PLOTS}
+                    | {chains[0].resolve(monitor.DIAGNOSTICS_TOPIC)})
+    lines += [f"    <topic name={quoteattr(t)}/>" for t in topics]
+    lines += ["   </selected_topics>", "  </plugin>", " </Plugins>",
+              ' <previouslyLoaded_Streamer name="ROS2 Topic Subscriber"/>', "</root>", ""]
+    return "\n".join(lines)
+
+
+def _plotjuggler_tab(names: Names) -> list[str]:
+    layout = list(rows(names))
+    tab = "singularity_monitor" + (f" {names.chain}" if names.chain else "")
+    lines = [f' <Tab containers="1" tab_name={quoteattr(tab)}>', "  <Container>",
              f'   <DockSplitter orientation="-" count="{len(layout)}" '
              f'sizes="{_sizes(len(layout))}">']
     for row in layout:
@@ -194,30 +243,49 @@ def plotjuggler(names: Names) -> str:
                       for k, (_, curve, _) in enumerate(curves)]
             lines += ["      </plot>", "     </DockArea>"]
         lines.append("    </DockSplitter>")
-    lines += ["   </DockSplitter>", "  </Container>", " </Tab>",
-              ' <currentTabIndex index="0"/>', " </tabbed_widget>",
-              " <use_relative_time_offset enabled=\"1\"/>", " <Plugins>",
-              '  <plugin ID="ROS2 Topic Subscriber">', "   <selected_topics>"]
-    topics = sorted({names.resolve(plot[1]) for plot in PLOTS}
-                    | {names.resolve(monitor.DIAGNOSTICS_TOPIC)})
-    lines += [f"    <topic name={quoteattr(t)}/>" for t in topics]
-    lines += ["   </selected_topics>", "  </plugin>", " </Plugins>",
-              ' <previouslyLoaded_Streamer name="ROS2 Topic Subscriber"/>', "</root>", ""]
-    return "\n".join(lines)
+    return lines + ["   </DockSplitter>", "  </Container>", " </Tab>"]
 
 
-def foxglove(names: Names) -> str:
+def foxglove(chains: Names | list[Names]) -> str:
+    """The Foxglove layout: per chain a column of plot rows (side by side), above the
+    diagnostics."""
+    chains = chains if isinstance(chains, list) else [chains]
     config: dict[str, object] = {}
+    columns = [_foxglove_rows(names, config, f"sm{c}_" if len(chains) > 1 else "sm")
+               for c, names in enumerate(chains)]
+    config["DiagnosticSummary!sm"] = {
+        "topicToRender": chains[0].resolve(monitor.DIAGNOSTICS_TOPIC),
+        "minLevel": 0, "pinnedIds": [], "hardwareIdFilter": ""}
+    if len(columns) == 1:  # the rows in a column above the diagnostics
+        layout = _nest(columns[0] + ["DiagnosticSummary!sm"], "column")
+    else:  # each chain's rows in a column, the chains side by side, above the diagnostics
+        chains_row = _nest([_nest(rows_, "column") for rows_ in columns], "row")
+        layout = _nest([chains_row, "DiagnosticSummary!sm"], "column")
+    doc = {"configById": config, "globalVariables": {}, "userNodes": {},
+           "playbackConfig": {"speed": 1}, "layout": layout}
+    return json.dumps(doc, indent=2) + "\n"
+
+
+def _nest(parts: list[object], direction: str) -> object:
+    """Foxglove's binary split tree of ``parts`` in order along ``direction``."""
+    layout = parts[-1]
+    for part in reversed(parts[:-1]):
+        layout = {"first": part, "second": layout, "direction": direction}
+    return layout
+
+
+def _foxglove_rows(names: Names, config: dict[str, object], prefix: str) -> list[object]:
+    """One chain's plots into ``config``; the layout of each row (its plots side by side)."""
     row_layouts: list[object] = []
     k = 0
     for row in rows(names):
         panels = []
         for title, topic, curves in row:
-            panel = f"Plot!sm{k}"
+            panel = f"Plot!{prefix}{k}"
             k += 1
             method = "headerStamp" if topic in HEADER_STAMPED else "receiveTime"
             config[panel] = {
-                "title": title,
+                "title": f"{names.chain}: {title}" if names.chain else title,
                 "paths": [{"value": path, "label": label, "enabled": True,
                            "timestampMethod": method} for label, _, path in curves],
                 "showXAxisLabels": True, "showYAxisLabels": True, "showLegend": True,
@@ -227,18 +295,12 @@ def foxglove(names: Names) -> str:
         for panel in reversed(panels[:-1]):  # side by side: certified | first-order
             row_layout = {"first": panel, "second": row_layout, "direction": "row"}
         row_layouts.append(row_layout)
-    config["DiagnosticSummary!sm"] = {"topicToRender": names.resolve(monitor.DIAGNOSTICS_TOPIC),
-                                      "minLevel": 0, "pinnedIds": [], "hardwareIdFilter": ""}
-    layout: object = "DiagnosticSummary!sm"
-    for row_layout in reversed(row_layouts):  # the rows in a column above the diagnostics
-        layout = {"first": row_layout, "second": layout, "direction": "column"}
-    doc = {"configById": config, "globalVariables": {}, "userNodes": {},
-           "playbackConfig": {"speed": 1}, "layout": layout}
-    return json.dumps(doc, indent=2) + "\n"
+    return row_layouts
 
 
-def aggregator(node: str = DEFAULT_NODE_NAME) -> str:
-    statuses = [diagnostics.status_name(node, task) for task in TASKS]
+def aggregator(node: str = DEFAULT_NODE_NAME, chains: tuple[str, ...] = ("",)) -> str:
+    statuses = [diagnostics.status_name(node, status_task(chain, task))
+                for chain in chains for task in TASKS]
     doc = {"analyzers": {"ros__parameters": {"path": "Aggregation", node: {
         "type": "diagnostic_aggregator/GenericAnalyzer",
         "path": "Singularity monitor",
@@ -253,10 +315,12 @@ def aggregator(node: str = DEFAULT_NODE_NAME) -> str:
     return head + yaml.safe_dump(doc, sort_keys=False, width=100)
 
 
-def render(names: Names | dict[str, list[str]]) -> dict[str, str]:
-    names = names if isinstance(names, Names) else Names(names)
-    return {FILES["plotjuggler"]: plotjuggler(names), FILES["foxglove"]: foxglove(names),
-            FILES["aggregator"]: aggregator(names.node)}
+def render(names: Names | dict[str, list[str]] | list[Names]) -> dict[str, str]:
+    """Every file's text, for one chain or a list of chains of one node."""
+    chains = names if isinstance(names, list) else [
+        names if isinstance(names, Names) else Names(names)]
+    return {FILES["plotjuggler"]: plotjuggler(chains), FILES["foxglove"]: foxglove(chains),
+            FILES["aggregator"]: aggregator(chains[0].node, tuple(c.chain for c in chains))}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -281,8 +345,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.namespace and not re.fullmatch(r"/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*/?",
                                            args.namespace):
         _fail(f"--namespace {args.namespace!r} is not a ROS namespace")
-    names = Names(elements(args.urdf, args.base, args.tip, args.params), args.node_name,
-                  args.namespace)
+    names = [Names(found, args.node_name, args.namespace, chain) for chain, found in
+             chain_elements(args.urdf, args.base, args.tip, args.params).items()]
     args.out.mkdir(parents=True, exist_ok=True)
     for name, text in render(names).items():
         (args.out / name).write_text(text, encoding="utf-8")
