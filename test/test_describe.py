@@ -283,3 +283,43 @@ def test_describe_params_file_runs_the_live_monitor(ros_context, tmp_path, capsy
         ex.shutdown()
         node.destroy_node()
     assert proc.returncode == 0 and "Traceback" not in err, err
+
+
+def test_describe_chains_writes_a_two_arm_params_file_the_node_runs(capsys, tmp_path):
+    """Both arms of an arm no other test uses (TIAGo Pro): describe --chains left=1,right=2
+    --params-out -> rcl's own params-file parser -> a node with both chains, each the arm the
+    URDF loader reads between those links (joint names stated here by hand), and the offline
+    reader (replay/validate --params) sees the same chains."""
+    import rclpy
+
+    from singularity_monitor.core.urdf import load_urdf
+    from singularity_monitor.live.chains import chain_configs_from_params
+    from singularity_monitor.ros.monitor import MonitorNode
+
+    urdf = erd_robots() / "tiago_pro_description" / "robots" / "tiago_pro.urdf"
+    params = tmp_path / "tiago_pro.yaml"
+    code, out, err = _run(capsys, "describe", "--urdf", str(urdf), "--chains", "left=1,right=2",
+                          "--params-out", str(params))
+    assert code == 0, err
+    want = {side: ("torso_lift_link", f"gripper_{side}_base_link",
+                   tuple(f"arm_{side}_{k}_joint" for k in range(1, 8)))
+            for side in ("left", "right")}
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=["--ros-args", "--params-file", str(params)],
+               domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")))
+    try:
+        mon = MonitorNode("tiago_pro_monitor", context=ctx)
+        try:
+            got = {io.name: (io.state.model.chain.base_link, io.state.model.chain.tip_link,
+                             tuple(io.state.model.chain.names)) for io in mon.chains}
+        finally:
+            mon.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    assert got == want
+    robot = load_urdf(str(urdf))
+    assert all(robot.chain(b, t).names == list(n) for b, t, n in want.values())
+    offline = chain_configs_from_params(yaml.safe_load(params.read_text())["/**"]
+                                        ["ros__parameters"])
+    assert {c: (k.base_link, k.tip_link) for c, k in offline.items()} == \
+        {c: w[:2] for c, w in want.items()}

@@ -8,7 +8,8 @@ Example:
   python -m singularity_monitor describe --urdf arm.urdf.xacro --params-out my_arm.yaml
   python -m singularity_monitor monitor --ros-args --params-file my_arm.yaml
 
-The params file holds the first chain (or --base/--tip) and its settings; written with
+The params file holds the first chain (or --base/--tip, or with --chains several) and its
+settings; written with
 --params-out it also holds the URDF (robot_description), so the monitor needs nothing else.
 Printed, or with --no-urdf, robot_description is empty: the node then reads the
 robot_description topic, as robot_state_publisher publishes it.
@@ -27,7 +28,7 @@ from typing import TYPE_CHECKING
 from singularity_monitor.errors import UsageError, one_line
 
 if TYPE_CHECKING:  # the core loads when the command runs (help stays fast)
-    from singularity_monitor.core.describe import JointRow
+    from singularity_monitor.core.describe import ChainSuggestion, JointRow
 
 #: why a parameter is set so, where a user reads it (the params file describe writes and
 #: config/monitor_template.yaml); every other parameter's comment is its declaration's
@@ -69,6 +70,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "link (default: the first chain listed)")
     parser.add_argument("--tip", metavar="LINK", help="the chain for the params file: its tip "
                         "link (default: the first chain listed)")
+    parser.add_argument("--chains", metavar="NAME=K,...",
+                        help="several chains in one monitor (e.g. left=1,right=2: the chains "
+                        "listed as 1 and 2, named left and right): the params file runs them "
+                        "all on one joint_states (docs/monitor.md, 'Several chains')")
     parser.add_argument("--params-out", metavar="FILE", type=Path,
                         help="write the params file there (default: print it after the "
                         "description)")
@@ -110,9 +115,11 @@ def _block(text: str, indent: str) -> str:
     return json.dumps(text)
 
 
-def params_yaml(values: Mapping[str, object], header: str) -> str:
+def params_yaml(values: Mapping[str, object], header: str,
+                chains: Mapping[str, Mapping[str, object]] | None = None) -> str:
     """The monitor's params file: every declared parameter (``values`` over the declaration's
-    defaults) with its comment, under ``/**: ros__parameters:`` (any node name)."""
+    defaults) with its comment, under ``/**: ros__parameters:`` (any node name), then each
+    chain's own parameters (``chains``: name -> values) nested under its name."""
     from singularity_monitor.live.monitor_config import MonitorConfig
 
     lines = [f"# {line}".rstrip() for line in header.splitlines()]
@@ -125,6 +132,10 @@ def params_yaml(values: Mapping[str, object], header: str) -> str:
             lines.append(f"    {spec.name}: {_block(str(value), '      ')}")
         else:
             lines.append(f"    {spec.name}: {_scalar(value)}")
+    for name, own in (chains or {}).items():
+        lines += [f"    # chain {name}: its own values (the others: the top-level ones above)",
+                  f"    {name}:"]
+        lines += [f"      {key}: {_scalar(value)}" for key, value in own.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -165,6 +176,36 @@ def _pick(description, robot, base: str | None, tip: str | None):
     return ChainSuggestion(base_link=base, tip_link=tip, joints=tuple(chain.names),
                            types=tuple(j.type for j in chain.joints), reach=reach(chain),
                            settings=suggest_settings(chain))
+
+
+def _chains(spec: str, description) -> dict[str, ChainSuggestion]:
+    """``--chains NAME=K,...``: the listed chain K (1-based) under each name, in order."""
+    from singularity_monitor.live.chains import check_chain_names
+
+    picked: dict[str, ChainSuggestion] = {}
+    for item in spec.split(","):
+        name, eq, index = item.strip().partition("=")
+        if not eq or not index.strip().isdigit():
+            raise UsageError(f"--chains {spec!r}: expected NAME=K,... (K: a chain's number in "
+                             "the list describe prints), e.g. left=1,right=2")
+        k = int(index)
+        if not 1 <= k <= len(description.chains):
+            raise UsageError(f"--chains: there is no chain {k} (1 to {len(description.chains)} "
+                             "are listed)")
+        picked[name.strip()] = description.chains[k - 1]
+    try:
+        check_chain_names(list(picked))
+    except ValueError as exc:
+        raise UsageError(f"--chains: {exc}") from None
+    if len(picked) < 2:
+        raise UsageError("--chains names two chains or more (one chain: --base/--tip)")
+    return picked
+
+
+def _chain_own(suggestion: ChainSuggestion) -> dict[str, object]:
+    """A chain's own entries in a several-chain params file."""
+    values = _chain_values(suggestion, "")
+    return {k: v for k, v in values.items() if k != "robot_description"}
 
 
 def _tree_lines(description) -> list[str]:
@@ -227,21 +268,33 @@ def run(args: argparse.Namespace) -> int:
             from None
     robot = load_urdf(urdf_text)
     description = describe(robot)
-    chosen = _pick(description, robot, args.base, args.tip)
+    picked = _chains(args.chains, description) if args.chains else None
+    if picked is not None and args.base is not None:
+        raise UsageError("--chains and --base/--tip: give one of them")
+    chosen = next(iter(picked.values())) if picked else _pick(description, robot, args.base,
+                                                              args.tip)
     # printed, the file leaves the URDF out (the topic path; a terminal of XML helps no one)
     embed = not args.no_urdf and args.params_out is not None
-    values = _chain_values(chosen, urdf_text if embed else "")
+    values: dict[str, object] = dict(_chain_values(chosen, urdf_text if embed else ""))
     # the settings written are ones the margins core accepts (one line here, not in the node)
-    MarginSettings(lambda_0=float(values["lambda_0"]), reference=str(values["reference"]),
-                   rows=str(values["rows"]), length_scale=float(values["length_scale"]))
-    header = (f"singularity_monitor parameters for robot {description.robot_name!r}, chain "
-              f"{chosen.base_link} -> {chosen.tip_link} ({len(chosen.joints)} joints),\n"
+    for checked in ([values] if picked is None else [_chain_own(c) for c in picked.values()]):
+        MarginSettings(lambda_0=float(str(checked["lambda_0"])),
+                       reference=str(checked["reference"]), rows=str(checked["rows"]),
+                       length_scale=float(str(checked["length_scale"])))
+    chains = None
+    if picked is not None:
+        values.update(chains=list(picked), base_link="", tip_link="")
+        chains = {name: _chain_own(c) for name, c in picked.items()}
+    which = (f"chain {chosen.base_link} -> {chosen.tip_link} ({len(chosen.joints)} joints)"
+             if picked is None else "chains " + ", ".join(
+                 f"{n} ({c.base_link} -> {c.tip_link})" for n, c in picked.items()))
+    header = (f"singularity_monitor parameters for robot {description.robot_name!r}, {which},\n"
               f"written by `python -m singularity_monitor describe --urdf "
               f"{os.path.basename(args.urdf)}`.\n"
               + "\n".join(textwrap.wrap(chosen.settings.why + ".", 96)) + "\n"
               "Run: python -m singularity_monitor monitor --ros-args --params-file THIS_FILE\n"
               "(or: ros2 launch singularity_monitor monitor.launch.py params_file:=THIS_FILE)")
-    text = params_yaml(values, header)
+    text = params_yaml(values, header, chains)
     if args.params_out is not None:
         try:
             args.params_out.write_text(text, encoding="utf-8")
