@@ -9,8 +9,8 @@ Example:
   python -m singularity_monitor monitor --ros-args --params-file my_arm.yaml
 
 The params file holds the first chain (or --base/--tip, or with --chains several) and its
-settings; written with
---params-out it also holds the URDF (robot_description), so the monitor needs nothing else.
+settings; written with --params-out it also holds the URDF (robot_description), so the monitor
+needs nothing else.
 Printed, or with --no-urdf, robot_description is empty: the node then reads the
 robot_description topic, as robot_state_publisher publishes it.
 """
