@@ -49,7 +49,7 @@ import math
 import numba as nb
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels import tick
 from singularity_monitor.core.kernels.common import BOX_OK, SAFETY, SHRINK
 from singularity_monitor.core.kernels.element_terms import (
@@ -199,7 +199,7 @@ def box_scale_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip
     jac = np.empty((6, m))
     frames = np.empty((m + 1, 4, 4))
     tip = np.empty((4, 4))
-    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
+    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
     p = np.empty(3)
     for i in range(3):
         p[i] = tip[i, 3]

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels.common import (
     EXACT_FOUND,
     EXACT_INSIDE,
@@ -130,7 +130,7 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     jac = np.empty((6, m))
     frames = np.empty((m + 1, 4, 4))
     tip = np.empty((4, 4))
-    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
+    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
     p0 = np.empty(3)
     for i in range(3):
         p0[i] = tip[i, 3]

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels.common import (
     EXACT_FOUND,
     EXACT_INSIDE,
@@ -41,7 +41,7 @@ def _path_point(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translati
     unchanged (exp(eps d) fixes it)."""
     n = J0.shape[1]
     e = np.empty((4, 4))
-    K._exp_twist(g[:3], g[3:], translation, d, e)
+    kinematics._exp_twist(g[:3], g[3:], translation, d, e)
     p = np.empty(3)
     for i in range(3):
         p[i] = e[i, 0] * p0[0] + e[i, 1] * p0[1] + e[i, 2] * p0[2] + e[i, 3]
@@ -473,7 +473,7 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     jac = np.empty((6, m))
     frames = np.empty((m + 1, 4, 4))
     tip = np.empty((4, 4))
-    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
+    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
     p0 = np.empty(3)
     for i in range(3):
         p0[i] = tip[i, 3]
@@ -530,7 +530,7 @@ def exact_columns_kernel(x: np.ndarray, twists: np.ndarray, frames0: np.ndarray,
     jac = np.empty((6, m))
     frames = np.empty((m + 1, 4, 4))
     tip = np.empty((4, 4))
-    K.poe_kernel(x, twists, frames0, tip0, prismatic, jac, frames, tip)
+    kinematics.poe_kernel(x, twists, frames0, tip0, prismatic, jac, frames, tip)
     nreal = 0
     for c in range(m):
         if real[c]:

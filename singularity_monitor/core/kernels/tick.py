@@ -10,7 +10,7 @@ import math
 import numba as nb
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels.bounds import bound_c, bound_dprime
 from singularity_monitor.core.kernels.common import (
     BOX_EVALS,
@@ -64,7 +64,7 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
     jac = np.empty((6, m))
     frames = np.empty((m + 1, 4, 4))
     tip = np.empty((4, 4))
-    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
+    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
     p = np.empty(3)
     for i in range(3):
         p[i] = tip[i, 3]
@@ -80,9 +80,9 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
 
     # --- first-order margins, exactly as kinematics.margins_kernel (eq. 9, 11, 14) ---
     mult = 1
-    while mult < nr and lam[mult] - lam_min <= K.REPEATED_TOL * scale:
+    while mult < nr and lam[mult] - lam_min <= kinematics.REPEATED_TOL * scale:
         mult += 1
-    zero_tol = K.DLAMBDA_TOL * scale
+    zero_tol = kinematics.DLAMBDA_TOL * scale
     xf = np.zeros((6, mult))
     for b in range(mult):
         for i in range(6):
@@ -107,16 +107,16 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
     for c in range(m):
         for r in range(6):
             g[r] = jac[r, c]
-        right, left = K._generator(g, suffix, c + 1, xt, xf, p, reference, mult, mbuf)
+        right, left = kinematics._generator(g, suffix, c + 1, xt, xf, p, reference, mult, mbuf)
         dcol[c] = right
-        mcol[c] = K._margin(lam_min, lam0, right, left, zero_tol)
+        mcol[c] = kinematics._margin(lam_min, lam0, right, left, zero_tol)
     for li in range(nl):
         fi = locs[li]
         for k in range(6):
             virtual_twist(frames, fi, k, g)
-            right, left = K._generator(g, suffix, fi, xt, xf, p, reference, mult, mbuf)
+            right, left = kinematics._generator(g, suffix, fi, xt, xf, p, reference, mult, mbuf)
             dloc[li, k] = right
-            mloc[li, k] = K._margin(lam_min, lam0, right, left, zero_tol)
+            mloc[li, k] = kinematics._margin(lam_min, lam0, right, left, zero_tol)
 
     # --- certified radii (docs/derivation.md §2) ---
     delta = lam_min - lam0 - SAFETY * scale
@@ -247,7 +247,7 @@ def element_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0:
     jac = np.empty((6, m))
     frames = np.empty((m + 1, 4, 4))
     tip = np.empty((4, 4))
-    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
+    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
     p = np.empty(3)
     for i in range(3):
         p[i] = tip[i, 3]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels.common import jit
 
 # ----------------------------------------------------------------------------------------------
@@ -20,8 +20,8 @@ def aug_lambda(x: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.
     """lambda_min and its right derivative in every column of the augmented chain at x."""
     none = np.zeros(0, dtype=np.int64)
     e6 = np.empty((0, 6))
-    K.margins_kernel(x, twists, frames0, tip0, prismatic, real, rows, reference, lam0, none,
-                     eig, dcol, mcol, e6, e6)
+    kinematics.margins_kernel(x, twists, frames0, tip0, prismatic, real, rows, reference, lam0,
+                              none, eig, dcol, mcol, e6, e6)
     return eig[0]
 
 
