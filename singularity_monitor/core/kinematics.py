@@ -30,6 +30,9 @@ DLAMBDA_TOL = 1e-12
 REPEATED_TOL = 1e-9
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
+#: Small helpers shared by kernels here and in core/kernels/ are inlined at the numba level:
+#: the same code as written out in each caller, without a call (as kernels.common.inline).
+_inline = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")
 
 
 @_jit
@@ -132,6 +135,21 @@ def reference_jacobian(jac: np.ndarray, tip: np.ndarray, real: np.ndarray, refer
         k += 1
 
 
+@_inline
+def gram(jac: np.ndarray, rows: np.ndarray, a: np.ndarray) -> None:
+    """a = J J^T on the selected rows (eq. 5) of the columns of jac: a[i, j] = sum_c
+    jac[rows[i], c] jac[rows[j], c], summed in column order once per i <= j and mirrored."""
+    nr = rows.shape[0]
+    n = jac.shape[1]
+    for i in range(nr):
+        for j in range(i, nr):
+            s = 0.0
+            for c in range(n):
+                s += jac[rows[i], c] * jac[rows[j], c]
+            a[i, j] = s
+            a[j, i] = s
+
+
 @_jit
 def _gram_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
                  prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray,
@@ -153,13 +171,7 @@ def _gram_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     jr = np.empty((6, nreal))
     reference_jacobian(jac, tip, real, reference, jr)
     a = np.empty((nr, nr))
-    for i in range(nr):
-        for j in range(i, nr):
-            s = 0.0
-            for c in range(nreal):
-                s += jr[rows[i], c] * jr[rows[j], c]
-            a[i, j] = s
-            a[j, i] = s
+    gram(jr, rows, a)
     return a, jac, frames, tip
 
 

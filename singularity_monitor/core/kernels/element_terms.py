@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels.common import ROUND_FRO, inline, jit
 
 # ----------------------------------------------------------------------------------------------
@@ -59,15 +60,8 @@ def eigen(jh: np.ndarray, rows: np.ndarray, lam: np.ndarray, xe: np.ndarray) -> 
     """Eigen-decomposition of G = J J^T on the selected rows; xe (6, r): eigenvectors embedded
     in 6-space (zero on unselected rows), ascending eigenvalues in lam."""
     nr = rows.shape[0]
-    n = jh.shape[1]
     a = np.empty((nr, nr))
-    for i in range(nr):
-        for j in range(i, nr):
-            s = 0.0
-            for c in range(n):
-                s += jh[rows[i], c] * jh[rows[j], c]
-            a[i, j] = s
-            a[j, i] = s
+    kinematics.gram(jh, rows, a)
     w, vec = np.linalg.eigh(a)
     for i in range(6):
         for k in range(nr):

@@ -44,16 +44,12 @@ def _singular_values(Jr: np.ndarray, rows: np.ndarray, sv: np.ndarray) -> None:
     """The singular values of J0 on the rows, descending, each widened by the eigensolver's
     error on G0 (the Weyl products of exact_trig.sample_det rely on them as upper bounds)."""
     nr = rows.shape[0]
-    n = Jr.shape[1]
     G = np.empty((nr, nr))
+    kinematics.gram(Jr, rows, G)  # (the products commute: G[j, i] is the same sum as G[i, j])
     fro = 0.0
     for i in range(nr):
         for j in range(nr):
-            acc = 0.0
-            for c in range(n):
-                acc += Jr[rows[i], c] * Jr[rows[j], c]
-            G[i, j] = acc
-            fro += acc * acc
+            fro += G[i, j] * G[i, j]
     ev = np.linalg.eigvalsh(G)
     for i in range(nr):
         sv[i] = math.sqrt(max(0.0, ev[nr - 1 - i]) + 64.0 * nr * _U * math.sqrt(fro))

@@ -101,15 +101,8 @@ def lambda_at(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation
     """lambda_min(G(d)) alone (probes and the polish)."""
     _path_point(J0, p0, g, k, translation, d, reference, jh, gh)
     nr = rows.shape[0]
-    n = jh.shape[1]
     a = np.empty((nr, nr))
-    for i in range(nr):
-        for j in range(i, nr):
-            s = 0.0
-            for c in range(n):
-                s += jh[rows[i], c] * jh[rows[j], c]
-            a[i, j] = s
-            a[j, i] = s
+    kinematics.gram(jh, rows, a)
     return np.linalg.eigvalsh(a)[0]
 
 
@@ -117,15 +110,9 @@ def lambda_at(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation
 def _det_shifted(jh: np.ndarray, rows: np.ndarray, lam0: float) -> float:
     """det(G - lambda_0 I) on the selected rows, by elimination with partial pivoting."""
     nr = rows.shape[0]
-    n = jh.shape[1]
     a = np.empty((nr, nr))
+    kinematics.gram(jh, rows, a)
     for i in range(nr):
-        for j in range(i, nr):
-            s = 0.0
-            for c in range(n):
-                s += jh[rows[i], c] * jh[rows[j], c]
-            a[i, j] = s
-            a[j, i] = s
         a[i, i] -= lam0
     return lu_det(a, nr)
 
