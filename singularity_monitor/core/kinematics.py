@@ -116,6 +116,23 @@ def poe_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.
     _mul44(g, tip0, tip)
 
 
+@_inline
+def forward_state(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
+                  prismatic: np.ndarray) -> tuple:
+    """:func:`poe_kernel` at q into new arrays: (spatial Jacobian (6, m) of every column,
+    frames (m + 1, 4, 4), tip position p (3,)), eq. 2-4: what the kernels of core/kernels
+    start from."""
+    m = q.shape[0]
+    jac = np.empty((6, m))
+    frames = np.empty((m + 1, 4, 4))
+    tip = np.empty((4, 4))
+    poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
+    p = np.empty(3)
+    for i in range(3):
+        p[i] = tip[i, 3]
+    return jac, frames, p
+
+
 @_jit
 def reference_jacobian(jac: np.ndarray, tip: np.ndarray, real: np.ndarray, reference: int,
                        out: np.ndarray) -> None:

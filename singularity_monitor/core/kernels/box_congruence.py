@@ -49,14 +49,12 @@ import math
 import numba as nb
 import numpy as np
 
-from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels import tick
 from singularity_monitor.core.kernels.common import BOX_OK, SAFETY, SHRINK
 from singularity_monitor.core.kernels.element_terms import (
-    eigen,
+    configuration,
     element_twists,
     suffixes,
-    to_reference,
 )
 from singularity_monitor.core.kernels.radii import pack_certified
 from singularity_monitor.core.kernels.warm_up import warm_up as warm_up_tick
@@ -196,18 +194,8 @@ def box_scale_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip
         if prismatic[c] and abs(q[c]) > limit[c]:
             return math.nan
     nr = rows.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    p = np.empty(3)
-    for i in range(3):
-        p[i] = tip[i, 3]
-    jh = np.empty((6, m))
-    to_reference(jac, p, reference, jh)
-    lam = np.empty(nr)
-    xe = np.empty((6, nr))
-    eigen(jh, rows, lam, xe)
+    jac, frames, p, jh, lam, xe = configuration(q, twists, frames0, tip0, prismatic, rows,
+                                                reference)
     safety = SAFETY * max(1.0, abs(lam[nr - 1]))
     if lam[0] - lam0 - safety <= 0.0:
         return 0.0

@@ -72,6 +72,23 @@ def eigen(jh: np.ndarray, rows: np.ndarray, lam: np.ndarray, xe: np.ndarray) -> 
             xe[rows[i], k] = vec[i, k]
 
 
+@inline
+def configuration(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
+                  prismatic: np.ndarray, rows: np.ndarray, reference: int) -> tuple:
+    """The state at q: (jac, frames, p, jh, lam, xe). jac, frames, p: the spatial Jacobian,
+    frames and tip position (kinematics.forward_state, eq. 2-4); jh: J in reference
+    coordinates (:func:`to_reference`); lam, xe: the eigen-decomposition of G = J J^T on the
+    rows (:func:`eigen`)."""
+    nr = rows.shape[0]
+    jac, frames, p = kinematics.forward_state(q, twists, frames0, tip0, prismatic)
+    jh = np.empty((6, q.shape[0]))
+    to_reference(jac, p, reference, jh)
+    lam = np.empty(nr)
+    xe = np.empty((6, nr))
+    eigen(jh, rows, lam, xe)
+    return jac, frames, p, jh, lam, xe
+
+
 @jit
 def suffixes(jh: np.ndarray, x0: np.ndarray, S: np.ndarray, Gs: np.ndarray,
               A: np.ndarray) -> None:

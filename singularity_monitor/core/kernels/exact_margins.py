@@ -123,13 +123,7 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     m = q.shape[0]
     E = m + 6 * locs.shape[0]
     nr = rows.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    p0 = np.empty(3)
-    for i in range(3):
-        p0[i] = tip[i, 3]
+    jac, frames, p0 = kinematics.forward_state(q, twists, frames0, tip0, prismatic)
     lam_min = lambda_at(jac, p0, jac[:, 0].copy(), m, False, 0.0, reference, rows,
                          np.empty((6, m)), np.empty(6))
     Jr = np.empty((6, m))

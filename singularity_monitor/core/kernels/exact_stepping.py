@@ -457,13 +457,7 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     certified radius inf, so the first step leaves the range (not reached)."""
     m = q.shape[0]
     nl = locs.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    p0 = np.empty(3)
-    for i in range(3):
-        p0[i] = tip[i, 3]
+    jac, frames, p0 = kinematics.forward_state(q, twists, frames0, tip0, prismatic)
     g = np.empty(6)
     out = np.empty(2)
     st = np.empty(2, dtype=np.int64)
@@ -514,10 +508,7 @@ def exact_columns_kernel(x: np.ndarray, twists: np.ndarray, frames0: np.ndarray,
     """Exact margins of chain columns ``cols`` (real or virtual) of a chain at x, e.g. the
     virtual joints of an augmented chain (eq. 16) at a non-zero geometry error alpha."""
     m = x.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    kinematics.poe_kernel(x, twists, frames0, tip0, prismatic, jac, frames, tip)
+    jac, _, p0 = kinematics.forward_state(x, twists, frames0, tip0, prismatic)
     nreal = 0
     for c in range(m):
         if real[c]:
@@ -531,9 +522,6 @@ def exact_columns_kernel(x: np.ndarray, twists: np.ndarray, frames0: np.ndarray,
             for r in range(6):
                 J0[r, j] = jac[r, c]
             j += 1
-    p0 = np.empty(3)
-    for i in range(3):
-        p0[i] = tip[i, 3]
     g = np.empty(6)
     out = np.empty(2)
     st = np.empty(2, dtype=np.int64)

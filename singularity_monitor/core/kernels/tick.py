@@ -20,11 +20,10 @@ from singularity_monitor.core.kernels.common import (
     jit,
 )
 from singularity_monitor.core.kernels.element_terms import (
-    eigen,
+    configuration,
     element,
     element_twists,
     suffixes,
-    to_reference,
     virtual_twist,
 )
 from singularity_monitor.core.kernels.radii import element_radii, spectrum
@@ -61,18 +60,8 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
     reach = cert[3 + 2 * E:3 + 2 * E + m]
     nr = rows.shape[0]
     nl = locs.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    p = np.empty(3)
-    for i in range(3):
-        p[i] = tip[i, 3]
-    jh = np.empty((6, m))
-    to_reference(jac, p, reference, jh)
-    lam = np.empty(nr)
-    xe = np.empty((6, nr))
-    eigen(jh, rows, lam, xe)
+    jac, frames, p, jh, lam, xe = configuration(q, twists, frames0, tip0, prismatic, rows,
+                                                reference)
     for i in range(nr):
         eig_out[i] = lam[i]
     lam_min = lam[0]
@@ -244,16 +233,10 @@ def element_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0:
     m = q.shape[0]
     nr = rows.shape[0]
     nl = locs.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    kinematics.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    p = np.empty(3)
-    for i in range(3):
-        p[i] = tip[i, 3]
-    jh = np.empty((6, m))
-    to_reference(jac, p, reference, jh)
-    eigen(jh, rows, lam, xe)
+    jac, frames, p, jh, lam_q, xe_q = configuration(q, twists, frames0, tip0, prismatic, rows,
+                                                    reference)
+    lam[:] = lam_q  # into the caller's arrays
+    xe[:, :] = xe_q
     lin = False
     ang = False
     for i in range(nr):
