@@ -54,7 +54,7 @@ from singularity_monitor.core.kernels.common import BOX_OK, SAFETY, SHRINK
 from singularity_monitor.core.kernels.element_terms import (
     configuration,
     element_twists,
-    suffixes,
+    suffix_sums,
 )
 from singularity_monitor.core.kernels.radii import pack_certified
 from singularity_monitor.core.kernels.warm_up import warm_up as warm_up_tick
@@ -199,13 +199,7 @@ def box_scale_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip
     safety = SAFETY * max(1.0, abs(lam[nr - 1]))
     if lam[0] - lam0 - safety <= 0.0:
         return 0.0
-    S = np.empty((m + 1, 6))
-    Gs = np.empty((m + 1, 6, 6))
-    A = np.empty((m + 1, 3))
-    x0 = np.empty(6)
-    for i in range(6):
-        x0[i] = xe[i, 0]
-    suffixes(jh, x0, S, Gs, A)
+    S, Gs, A = suffix_sums(jh, xe)
     tw = np.empty((E, 6))
     kk = np.empty(E, dtype=np.int64)
     element_twists(jac, frames, locs, p, reference, tw, kk)

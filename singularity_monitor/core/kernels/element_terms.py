@@ -120,6 +120,33 @@ def suffixes(jh: np.ndarray, x0: np.ndarray, S: np.ndarray, Gs: np.ndarray,
 
 
 @inline
+def suffix_sums(jh: np.ndarray, xe: np.ndarray) -> tuple:
+    """:func:`suffixes` into new arrays: (S, Gs, A), with y = J^T x_1 from xe's first column."""
+    m = jh.shape[1]
+    S = np.empty((m + 1, 6))
+    Gs = np.empty((m + 1, 6, 6))
+    A = np.empty((m + 1, 3))
+    x0 = np.empty(6)
+    for i in range(6):
+        x0[i] = xe[i, 0]
+    suffixes(jh, x0, S, Gs, A)
+    return S, Gs, A
+
+
+@inline
+def row_kinds(rows: np.ndarray) -> tuple:
+    """(lin, ang): whether the selected rows include linear (0-2) and angular (3-5) ones."""
+    lin = False
+    ang = False
+    for i in range(rows.shape[0]):
+        if rows[i] < 3:
+            lin = True
+        else:
+            ang = True
+    return lin, ang
+
+
+@inline
 def _quad3(G: np.ndarray, k: int, i: int, j: int, a0: float, a1: float, a2: float,
            b0: float, b1: float, b2: float) -> float:
     """a^T G[k, i:i+3, j:j+3] b (indices, not a view: no reference counting per call)."""

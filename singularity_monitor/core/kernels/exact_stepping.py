@@ -21,6 +21,7 @@ from singularity_monitor.core.kernels.common import (
 from singularity_monitor.core.kernels.element_terms import (
     eigen,
     element,
+    row_kinds,
     suffixes,
     twist_to_reference,
     virtual_twist,
@@ -238,13 +239,7 @@ def exact_direction_certified(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: 
     since ||D_e|| <= K_e. Returns (margin, status, steps)."""
     n = J0.shape[1]
     nr = rows.shape[0]
-    lin = False
-    ang = False
-    for i in range(nr):
-        if rows[i] < 3:
-            lin = True
-        else:
-            ang = True
+    lin, ang = row_kinds(rows)
     jh = np.empty((6, n))
     gh = np.empty(6)
     lam = np.empty(nr)

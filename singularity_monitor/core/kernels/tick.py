@@ -23,7 +23,8 @@ from singularity_monitor.core.kernels.element_terms import (
     configuration,
     element,
     element_twists,
-    suffixes,
+    row_kinds,
+    suffix_sums,
     virtual_twist,
 )
 from singularity_monitor.core.kernels.radii import element_radii, spectrum
@@ -109,13 +110,7 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
 
     # --- certified radii (docs/derivation.md §2) ---
     delta = lam_min - lam0 - SAFETY * scale
-    lin = False
-    ang = False
-    for i in range(nr):
-        if rows[i] < 3:
-            lin = True
-        else:
-            ang = True
+    lin, ang = row_kinds(rows)
     keep_lp = lamprime.shape[0] > 0  # an empty lamprime: the caller does not want it
     if lam0 <= 0.0:
         # D = {0 <= lambda < 0} is empty: nothing can enter it
@@ -138,13 +133,7 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
         box[2] = 0.0
         box[3] = BOX_OK
         return mult
-    S = np.empty((m + 1, 6))
-    Gs = np.empty((m + 1, 6, 6))
-    A = np.empty((m + 1, 3))
-    x0 = np.empty(6)
-    for i in range(6):
-        x0[i] = xe[i, 0]
-    suffixes(jh, x0, S, Gs, A)
+    S, Gs, A = suffix_sums(jh, xe)
     bk = np.empty((E, nr))
     spec = np.empty(9)
     inv = np.empty(nr)
@@ -237,20 +226,8 @@ def element_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0:
                                                     reference)
     lam[:] = lam_q  # into the caller's arrays
     xe[:, :] = xe_q
-    lin = False
-    ang = False
-    for i in range(nr):
-        if rows[i] < 3:
-            lin = True
-        else:
-            ang = True
-    S = np.empty((m + 1, 6))
-    Gs = np.empty((m + 1, 6, 6))
-    A = np.empty((m + 1, 3))
-    x0 = np.empty(6)
-    for i in range(6):
-        x0[i] = xe[i, 0]
-    suffixes(jh, x0, S, Gs, A)
+    lin, ang = row_kinds(rows)
+    S, Gs, A = suffix_sums(jh, xe)
     tw = np.empty((m + 6 * nl, 6))
     kk = np.empty(m + 6 * nl, dtype=np.int64)
     element_twists(jac, frames, locs, p, reference, tw, kk)
