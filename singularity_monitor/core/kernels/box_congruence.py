@@ -56,7 +56,7 @@ from singularity_monitor.core.kernels.element_terms import (
     element_twists,
     suffix_sums,
 )
-from singularity_monitor.core.kernels.radii import pack_certified
+from singularity_monitor.core.kernels.radii import pack_certified, unpack_certified
 from singularity_monitor.core.kernels.warm_up import warm_up as warm_up_tick
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
@@ -182,10 +182,7 @@ def box_scale_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip
     (the region is empty), 0 inside the region."""
     m = q.shape[0]
     E = m + 6 * locs.shape[0]
-    b0, b1, box_static = cert[0], cert[1], int(cert[2])
-    weights = cert[3:3 + E]
-    cannot = cert[3 + E:3 + 2 * E] != 0.0
-    limit = cert[3 + 2 * E:3 + 2 * E + m]
+    b0, b1, box_static, weights, cannot, limit = unpack_certified(cert, m, E)
     if lam0 <= 0.0:
         return math.inf
     if box_static != BOX_OK:

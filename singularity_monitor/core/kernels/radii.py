@@ -232,3 +232,13 @@ def pack_certified(weights: np.ndarray, cannot: np.ndarray, b0: float, b1: float
     return np.ascontiguousarray(np.concatenate([
         [float(b0), float(b1), float(box_static)], np.asarray(weights, dtype=float),
         np.asarray(cannot, dtype=float), np.asarray(reach, dtype=float)]))
+
+
+@inline
+def unpack_certified(cert: np.ndarray, m: int, E: int) -> tuple:
+    """The parts of :func:`pack_certified`'s array for m joints and E elements: (b0, b1, box
+    status, weights (E,), cannot (E,) as booleans, limit (m,))."""
+    weights = cert[3:3 + E]
+    cannot = cert[3 + E:3 + 2 * E] != 0.0
+    limit = cert[3 + 2 * E:3 + 2 * E + m]
+    return cert[0], cert[1], int(cert[2]), weights, cannot, limit

@@ -27,7 +27,7 @@ from singularity_monitor.core.kernels.element_terms import (
     suffix_sums,
     virtual_twist,
 )
-from singularity_monitor.core.kernels.radii import element_radii, spectrum
+from singularity_monitor.core.kernels.radii import element_radii, spectrum, unpack_certified
 
 # ----------------------------------------------------------------------------------------------
 # The per-tick kernel
@@ -55,10 +55,7 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
     """
     m = q.shape[0]
     E = m + 6 * locs.shape[0]
-    b0, b1, box_static = cert[0], cert[1], int(cert[2])
-    weights = cert[3:3 + E]
-    cannot = cert[3 + E:3 + 2 * E] != 0.0
-    reach = cert[3 + 2 * E:3 + 2 * E + m]
+    b0, b1, box_static, weights, cannot, reach = unpack_certified(cert, m, E)
     nr = rows.shape[0]
     nl = locs.shape[0]
     jac, frames, p, jh, lam, xe = configuration(q, twists, frames0, tip0, prismatic, rows,
