@@ -355,6 +355,22 @@ def virtual_twist(frames: np.ndarray, fi: int, axis: int, out: np.ndarray) -> No
 
 
 @jit
+def element_twist(e: int, m: int, jac: np.ndarray, frames: np.ndarray, locs: np.ndarray,
+                  prismatic: np.ndarray, g: np.ndarray) -> tuple:
+    """Element e's spatial twist into g and (k, translation): the first column it moves and
+    whether it is a translation. Joint c: (xi'_c, c + 1, prismatic); virtual axis a at frame
+    f: (chi'_a (eq. 16), f, a < 3)."""
+    if e < m:
+        for r in range(6):
+            g[r] = jac[r, e]
+        return e + 1, bool(prismatic[e])
+    li = (e - m) // 6
+    ax = (e - m) % 6
+    virtual_twist(frames, locs[li], ax, g)
+    return locs[li], ax < 3
+
+
+@jit
 def element_twists(jac: np.ndarray, frames: np.ndarray, locs: np.ndarray, p: np.ndarray,
                     reference: int, tw: np.ndarray, kk: np.ndarray) -> None:
     """Every element's twist in reference coordinates (tw (E, 6)) and the first column it

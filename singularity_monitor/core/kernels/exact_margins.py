@@ -22,11 +22,11 @@ from singularity_monitor.core.kernels.common import (
     EXACT_TOUCH,
     jit,
 )
-from singularity_monitor.core.kernels.element_terms import virtual_twist
+from singularity_monitor.core.kernels.element_terms import element_twist
 from singularity_monitor.core.kernels.exact_stepping import (
     exact_direction_certified,
     exact_element,
-    lambda_at,
+    lambda_min_at,
 )
 from singularity_monitor.core.kernels.exact_trig import (
     element_matrices,
@@ -53,20 +53,6 @@ def _singular_values(Jr: np.ndarray, rows: np.ndarray, sv: np.ndarray) -> None:
     ev = np.linalg.eigvalsh(G)
     for i in range(nr):
         sv[i] = math.sqrt(max(0.0, ev[nr - 1 - i]) + 64.0 * nr * _U * math.sqrt(fro))
-
-
-@jit
-def _element_twist(e: int, m: int, jac: np.ndarray, frames: np.ndarray, locs: np.ndarray,
-                   prismatic: np.ndarray, g: np.ndarray) -> tuple:
-    """(k, translation) of element e and its spatial twist into g."""
-    if e < m:
-        for r in range(6):
-            g[r] = jac[r, e]
-        return e + 1, bool(prismatic[e])
-    li = (e - m) // 6
-    ax = (e - m) % 6
-    virtual_twist(frames, locs[li], ax, g)
-    return locs[li], ax < 3
 
 
 @jit
@@ -124,8 +110,7 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     E = m + 6 * locs.shape[0]
     nr = rows.shape[0]
     jac, frames, p0 = kinematics.forward_state(q, twists, frames0, tip0, prismatic)
-    lam_min = lambda_at(jac, p0, jac[:, 0].copy(), m, False, 0.0, reference, rows,
-                         np.empty((6, m)), np.empty(6))
+    lam_min = lambda_min_at(jac, p0, reference, rows)
     Jr = np.empty((6, m))
     B = np.empty((6, m))
     C = np.empty((6, m))
@@ -141,7 +126,7 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     for e in range(E):
         if not which[e]:
             continue
-        k, translation = _element_twist(e, m, jac, frames, locs, prismatic, g)
+        k, translation = element_twist(e, m, jac, frames, locs, prismatic, g)
         tw[e] = g
         kk[e] = k
         tr[e] = translation

@@ -16,15 +16,16 @@ from singularity_monitor.core.kernels.common import (
     EXACT_TOUCH,
     EXACT_UNRESOLVED,
     SAFETY,
+    inline,
     jit,
 )
 from singularity_monitor.core.kernels.element_terms import (
     eigen,
     element,
+    element_twist,
     row_kinds,
     suffixes,
     twist_to_reference,
-    virtual_twist,
 )
 from singularity_monitor.core.kernels.radii import single_radius, spectrum
 
@@ -105,6 +106,14 @@ def lambda_at(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation
     a = np.empty((nr, nr))
     kinematics.gram(jh, rows, a)
     return np.linalg.eigvalsh(a)[0]
+
+
+@jit
+def lambda_min_at(J0: np.ndarray, p0: np.ndarray, reference: int, rows: np.ndarray) -> float:
+    """lambda_min(G) of J0 itself: :func:`lambda_at` with no column moved (k = n, d = 0)."""
+    n = J0.shape[1]
+    return lambda_at(J0, p0, J0[:, 0].copy(), n, False, 0.0, reference, rows, np.empty((6, n)),
+                     np.empty(6))
 
 
 @jit
@@ -440,6 +449,33 @@ def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, transla
             steps[side] += sp
 
 
+@inline
+def _no_search(i: int, lam0: float, plus: np.ndarray, minus: np.ndarray, status: np.ndarray,
+               steps: np.ndarray) -> None:
+    """Row i of the outputs where no search is needed: inf, not reached, with lambda_0 <= 0
+    (the region is empty); else 0, inside (lambda_min < lambda_0 at the configuration)."""
+    v = math.inf if lam0 <= 0.0 else 0.0
+    code = EXACT_NOT_REACHED if lam0 <= 0.0 else EXACT_INSIDE
+    plus[i] = v
+    minus[i] = v
+    status[i, 0] = code
+    status[i, 1] = code
+    steps[i, 0] = 0
+    steps[i, 1] = 0
+
+
+@inline
+def _store(i: int, out: np.ndarray, st: np.ndarray, sp: np.ndarray, plus: np.ndarray,
+           minus: np.ndarray, status: np.ndarray, steps: np.ndarray) -> None:
+    """Both directions of :func:`exact_element` (out, st, sp) into row i of the outputs."""
+    plus[i] = out[0]
+    minus[i] = out[1]
+    status[i, 0] = st[0]
+    status[i, 1] = st[1]
+    steps[i, 0] = sp[0]
+    steps[i, 1] = sp[1]
+
+
 @jit
 def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
                  prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
@@ -457,41 +493,18 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     out = np.empty(2)
     st = np.empty(2, dtype=np.int64)
     sp = np.empty(2, dtype=np.int64)
-    lam_min = lambda_at(jac, p0, jac[:, 0].copy(), m, False, 0.0, reference, rows,
-                         np.empty((6, m)), np.empty(6))
+    lam_min = lambda_min_at(jac, p0, reference, rows)
     for e in range(m + 6 * nl):
         if not which[e]:
             continue
         if lam0 <= 0.0 or lam_min < lam0:
-            v = math.inf if lam0 <= 0.0 else 0.0
-            code = EXACT_NOT_REACHED if lam0 <= 0.0 else EXACT_INSIDE
-            plus[e] = v
-            minus[e] = v
-            status[e, 0] = code
-            status[e, 1] = code
-            steps[e, 0] = 0
-            steps[e, 1] = 0
+            _no_search(e, lam0, plus, minus, status, steps)
             continue
-        if e < m:
-            for r in range(6):
-                g[r] = jac[r, e]
-            k = e + 1
-            translation = prismatic[e]
-        else:
-            li = (e - m) // 6
-            ax = (e - m) % 6
-            virtual_twist(frames, locs[li], ax, g)
-            k = locs[li]
-            translation = ax < 3
+        k, translation = element_twist(e, m, jac, frames, locs, prismatic, g)
         rng = range_trans if translation else range_rot
         exact_element(jac, p0, g, k, translation, reference, rows, lam0, rng, tol, maxit, out,
                       st, sp)
-        plus[e] = out[0]
-        minus[e] = out[1]
-        status[e, 0] = st[0]
-        status[e, 1] = st[1]
-        steps[e, 0] = sp[0]
-        steps[e, 1] = sp[1]
+        _store(e, out, st, sp, plus, minus, status, steps)
 
 
 @jit
@@ -521,28 +534,15 @@ def exact_columns_kernel(x: np.ndarray, twists: np.ndarray, frames0: np.ndarray,
     out = np.empty(2)
     st = np.empty(2, dtype=np.int64)
     sp = np.empty(2, dtype=np.int64)
-    lam_min = lambda_at(J0, p0, J0[:, 0].copy(), nreal, False, 0.0, reference, rows,
-                         np.empty((6, nreal)), np.empty(6))
+    lam_min = lambda_min_at(J0, p0, reference, rows)
     for i in range(cols.shape[0]):
         c = cols[i]
         if lam0 <= 0.0 or lam_min < lam0:
-            v = math.inf if lam0 <= 0.0 else 0.0
-            code = EXACT_NOT_REACHED if lam0 <= 0.0 else EXACT_INSIDE
-            plus[i] = v
-            minus[i] = v
-            status[i, 0] = code
-            status[i, 1] = code
-            steps[i, 0] = 0
-            steps[i, 1] = 0
+            _no_search(i, lam0, plus, minus, status, steps)
             continue
         for r in range(6):
             g[r] = jac[r, c]
         k = before[c] + 1 if real[c] else before[c]
         exact_element(J0, p0, g, k, prismatic[c], reference, rows, lam0, ranges[i], tol, maxit,
                       out, st, sp)
-        plus[i] = out[0]
-        minus[i] = out[1]
-        status[i, 0] = st[0]
-        status[i, 1] = st[1]
-        steps[i, 0] = sp[0]
-        steps[i, 1] = sp[1]
+        _store(i, out, st, sp, plus, minus, status, steps)
