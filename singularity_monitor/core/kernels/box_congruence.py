@@ -56,7 +56,8 @@ from singularity_monitor.core.kernels.element_terms import (
     element_twists,
     suffix_sums,
 )
-from singularity_monitor.core.kernels.radii import pack_certified, unpack_certified
+from singularity_monitor.core.kernels.radii import unpack_certified
+from singularity_monitor.core.kernels.warm_up import TOY_ELEMENTS, toy_tick_args
 from singularity_monitor.core.kernels.warm_up import warm_up as warm_up_tick
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
@@ -261,20 +262,8 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) these kernels now, as kernels.warm_up.warm_up
     does for its own (which it also calls)."""
     warm_up_tick()
-    twists = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0], [0.0, -0.5, 0.0, 0.0, 0.0, 1.0]])
-    frames0 = np.repeat(np.eye(4)[None], 2, axis=0)
-    frames0[1, 0, 3] = 0.5
-    tip0 = np.eye(4)
-    tip0[0, 3] = 1.0
-    prismatic = np.zeros(2, dtype=np.bool_)
-    real = np.ones(2, dtype=np.bool_)
-    rows = np.array([0, 1, 5], dtype=np.int64)
-    locs = np.array([1], dtype=np.int64)
-    E = 8
-    q = np.array([0.1, 0.7])
-    args = (twists, frames0, tip0, prismatic, real, rows, 0, 0.01, locs,
-            pack_certified(np.full(E, 0.01), np.zeros(E, dtype=np.bool_), 0.1, 0.0,
-                              BOX_OK, np.full(2, np.inf)))
+    q, args = toy_tick_args()
+    E = TOY_ELEMENTS
     tick_kernel(q, *args, np.empty(3), np.empty(2), np.empty(2), np.empty((1, 6)),
                 np.empty((1, 6)), np.empty(E), np.empty(E), np.empty(4))
     box_scale_batch_kernel(q[None], *args, np.empty(1))
