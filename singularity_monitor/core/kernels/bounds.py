@@ -139,6 +139,25 @@ def _dprime_upper(delta: float, L: float, a: float, b0: float, b1: float, lam: n
     return hi
 
 
+@inline
+def falsi_update(h: float, t: float, lo: float, phi_lo: float, hi: float, phi_hi: float,
+                 best: float) -> tuple:
+    """One regula falsi step on phi(h) = s*(h) - h (:func:`bound_dprime`) given t = s*(h) at
+    the new point h: h replaces the bracket end of its sign of phi, and best keeps the largest
+    certified scale (min(h, s*(h)) is certified for every h). Returns (lo, phi_lo, hi, phi_hi,
+    best)."""
+    phi = t - h
+    if phi >= 0.0:
+        lo, phi_lo = h, phi
+        if h > best:
+            best = h
+    else:
+        hi, phi_hi = h, phi
+        if t > best:
+            best = t
+    return lo, phi_lo, hi, phi_hi, best
+
+
 @jit
 def bound_dprime(delta: float, L: float, a: float, b0: float, b1: float, bk: np.ndarray,
                  lam: np.ndarray, lam0: float, evals: int) -> float:
@@ -175,15 +194,7 @@ def bound_dprime(delta: float, L: float, a: float, b0: float, b1: float, bk: np.
             break
         h = lo + phi_lo * (hi - lo) / (phi_lo - phi_hi)
         t = _dprime_relaxed(h, delta, L, a, b0 + h * b1, bk, lam, lam0, sig1, sig2, sigmax)
-        phi = t - h
-        if phi >= 0.0:
-            lo, phi_lo = h, phi
-            if h > best:
-                best = h
-        else:
-            hi, phi_hi = h, phi
-            if t > best:
-                best = t
+        lo, phi_lo, hi, phi_hi, best = falsi_update(h, t, lo, phi_lo, hi, phi_hi, best)
     return best * SHRINK
 
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from singularity_monitor.core.kernels.bounds import bound_c
+from singularity_monitor.core.kernels.bounds import bound_c, falsi_update
 from singularity_monitor.core.kernels.common import SHRINK, SINGLE_EVALS, inline, jit
 
 
@@ -84,15 +84,7 @@ def single_radius(delta: float, rho: float, spec: np.ndarray, inv: np.ndarray, d
             break
         h = lo + phi_lo * (hi - lo) / (phi_lo - phi_hi)
         t = _single_relaxed(h, delta, L, fro, nn, b2, p0, p1, spec)
-        phi = t - h
-        if phi >= 0.0:
-            lo, phi_lo = h, phi
-            if h > best:
-                best = h
-        else:
-            hi, phi_hi = h, phi
-            if t > best:
-                best = t
+        lo, phi_lo, hi, phi_hi, best = falsi_update(h, t, lo, phi_lo, hi, phi_hi, best)
     return sc if sc >= best * SHRINK else best * SHRINK
 
 
