@@ -241,12 +241,19 @@ def _direction(bern: np.ndarray, D: int, e: float, piece: int, out: np.ndarray,
 
 
 @inline
-def _not_reached(res: np.ndarray, visits: np.ndarray, side: int) -> None:
-    """No crossing found (yet) this way."""
-    for j in range(3):
-        res[side, j] = math.inf
-    res[side, 3] = EXACT_NOT_REACHED
-    visits[side] = 0
+def _not_reached(res: np.ndarray, visits: np.ndarray) -> None:
+    """No crossing found (yet) either way: what a search reports until a piece finds one."""
+    for side in range(2):
+        for j in range(3):
+            res[side, j] = math.inf
+        res[side, 3] = EXACT_NOT_REACHED
+        visits[side] = 0
+
+
+@inline
+def _direction_buffers(D: int) -> tuple:
+    """(bern, leaf, out): the arrays :func:`_direction` reads and writes for degree D."""
+    return np.empty(D + 1), np.empty(D + 1), np.empty(4)
 
 
 @inline
@@ -302,10 +309,9 @@ def rotation_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, refe
                        np.empty(6))
     if not abs(interp - direct) <= 1e-9 * big + 10.0 * (Ec + 9.0 * dcoef):
         return False
+    _not_reached(res, visits)
     if coef[0] - spread > 9.0 * dcoef + 20.0 * _U * (abs(coef[0]) + spread):
-        for side in range(2):  # whole-range exclusion: p > 0 for every d
-            _not_reached(res, visits, side)
-        return True
+        return True  # whole-range exclusion: p > 0 for every d
     c = np.zeros(9)
     dc = np.zeros(9)
     for i in range(9):
@@ -316,12 +322,9 @@ def rotation_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, refe
         dc[i] = TAN_ABS[i] * dcoef + 16.0 * _U * mag
     cs = np.empty(9)
     dcs = np.empty(9)
-    bern = np.empty(9)
-    leaf = np.empty(9)
-    out = np.empty(4)
+    bern, leaf, out = _direction_buffers(8)
     for side in range(2):
         sign = 1.0 if side == 0 else -1.0
-        _not_reached(res, visits, side)
         for piece in range(2):
             if piece == 1 and rng <= 0.5 * math.pi:
                 break
@@ -377,12 +380,10 @@ def translation_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int,
     a = np.empty((nr, nr))
     p = np.empty(5)
     dp = np.empty(5)
-    bern = np.empty(5)
-    leaf = np.empty(5)
-    out = np.empty(4)
+    bern, leaf, out = _direction_buffers(4)
+    _not_reached(res, visits)
     for side in range(2):
         sign = 1.0 if side == 0 else -1.0
-        _not_reached(res, visits, side)
         lo_d = 0.0
         hi_d = min(rng, FIRST_PIECE)
         while lo_d < rng:
