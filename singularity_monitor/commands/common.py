@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from singularity_monitor.commands.argtypes import nonneg_float, nonneg_floats, positive_float
 from singularity_monitor.core.defaults import DEFAULT_LAMBDA_0
@@ -44,6 +45,17 @@ def add_model_arguments(parser: argparse.ArgumentParser, urdf_help: str | None =
     unc.add_argument("--translation-range", type=positive_float, default=None, metavar="M",
                      help="search range of the exact margins of translations and prismatic "
                      "joints (m, default 1; rotations: pi)")
+
+
+def add_progress_argument(parser: argparse.ArgumentParser, bar: str = "a progress bar") -> None:
+    """--progress: ``bar`` on stderr even when stderr is not a terminal (:func:`wants_progress`)."""
+    parser.add_argument("--progress", action="store_true",
+                        help=f"show {bar} on stderr even when it is not a terminal")
+
+
+def wants_progress(args: argparse.Namespace) -> bool:
+    """A progress bar on a terminal, and anywhere with --progress."""
+    return bool(args.progress or sys.stderr.isatty())
 
 
 #: what an option left open means (the package's defaults)

@@ -24,7 +24,11 @@ import os
 import sys
 
 from singularity_monitor.commands.argtypes import positive_int
-from singularity_monitor.commands.common import add_model_arguments
+from singularity_monitor.commands.common import (
+    add_model_arguments,
+    add_progress_argument,
+    wants_progress,
+)
 from singularity_monitor.errors import UsageError
 
 
@@ -48,8 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "recorded robot_description)")
     parser.add_argument("--joint-states", metavar="TOPIC",
                         help="JointState topic (default: /joint_states or the only one)")
-    parser.add_argument("--progress", action="store_true",
-                        help="show Dask's progress bar on stderr even when it is not a terminal")
+    add_progress_argument(parser, "Dask's progress bar")
     parser.add_argument("--strict", action="store_true",
                         help="exit 1 when a bag could not be read or was read damaged "
                         "(truncated, damaged chunks); default: exit 0 whatever the bags held")
@@ -134,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     client = client_for(args)
     try:
         result = run_fleet(bags, args.out, options, client,
-                           progress=args.progress or sys.stderr.isatty(), found=True)
+                           progress=wants_progress(args), found=True)
     finally:
         cluster = client.cluster
         client.close()

@@ -20,7 +20,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from singularity_monitor.commands.common import add_model_arguments
+from singularity_monitor.commands.common import (
+    add_model_arguments,
+    add_progress_argument,
+    wants_progress,
+)
 from singularity_monitor.errors import UsageError
 
 
@@ -38,8 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--csv", action="store_true",
                         help="write margins.csv (10 significant digits) instead of "
                         "margins.parquet (float64, zstd)")
-    parser.add_argument("--progress", action="store_true",
-                        help="show a progress bar on stderr even when it is not a terminal")
+    add_progress_argument(parser)
     add_strict_argument(parser)
 
 
@@ -130,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
 
     result = replay(args.bag, args.out, model_factory(args), urdf_given=args.urdf is not None,
                     joint_states_topic=args.joint_states,
-                    progress=args.progress or sys.stderr.isatty(),
+                    progress=wants_progress(args),
                     plot_locations=args.plot_location, plots=not args.no_plots,
                     table_format="csv" if args.csv else "parquet")
     s = result.summary

@@ -14,9 +14,9 @@ Example:
 from __future__ import annotations
 
 import argparse
-import sys
 
 from singularity_monitor.commands.argtypes import positive_float, positive_int
+from singularity_monitor.commands.common import add_progress_argument, wants_progress
 from singularity_monitor.commands.replay import (
     add_bag_arguments,
     add_strict_argument,
@@ -35,8 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="RAD",
                         help="search range for rotations (default pi)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    parser.add_argument("--progress", action="store_true", help="show a progress bar over the "
-                        "exact-margin steps on stderr even when it is not a terminal")
+    add_progress_argument(parser, "a progress bar over the exact-margin steps")
     add_strict_argument(parser)
 
 
@@ -51,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     result = validate(traj, args.out, exact_steps=args.exact_steps, range_rot=args.range_rot,
                       range_trans=traj.model.settings.uncertainty.translation_range,
                       plots=not args.no_plots,
-                      progress=args.progress or sys.stderr.isatty())
+                      progress=wants_progress(args))
     print(format_table(result.summary))
     print(f"files in {args.out}: " + ", ".join(result.files))
     return finish(traj.info["read"], args.strict)
