@@ -26,7 +26,11 @@ import os
 import sys
 
 from singularity_monitor.commands.argtypes import positive_int
-from singularity_monitor.commands.common import add_model_arguments
+from singularity_monitor.commands.common import (
+    add_model_arguments,
+    add_progress_argument,
+    wants_progress,
+)
 from singularity_monitor.commands.replay import add_params_argument, chain_arguments
 from singularity_monitor.errors import UsageError
 
@@ -51,8 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "recorded robot_description)")
     parser.add_argument("--joint-states", metavar="TOPIC",
                         help="JointState topic (default: /joint_states or the only one)")
-    parser.add_argument("--progress", action="store_true",
-                        help="show Dask's progress bar on stderr even when it is not a terminal")
+    add_progress_argument(parser, "Dask's progress bar")
     parser.add_argument("--strict", action="store_true",
                         help="exit 1 when a bag could not be read or was read damaged "
                         "(truncated, damaged chunks); default: exit 0 whatever the bags held")
@@ -150,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
         for chain, chain_options in options.items():
             result = run_fleet(bags, Path(args.out) / chain if chain else args.out,
                                chain_options, client,
-                               progress=args.progress or sys.stderr.isatty(), found=True)
+                               progress=wants_progress(args), found=True)
             if chain:
                 print(f"== chain {chain}")
             code = max(code, report(result, args.strict))

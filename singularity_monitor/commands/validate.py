@@ -15,9 +15,9 @@ Example:
 from __future__ import annotations
 
 import argparse
-import sys
 
 from singularity_monitor.commands.argtypes import positive_float, positive_int
+from singularity_monitor.commands.common import add_progress_argument, wants_progress
 from singularity_monitor.commands.replay import (
     add_bag_arguments,
     add_params_argument,
@@ -39,8 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="RAD",
                         help="search range for rotations (default pi)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    parser.add_argument("--progress", action="store_true", help="show a progress bar over the "
-                        "exact-margin steps on stderr even when it is not a terminal")
+    add_progress_argument(parser, "a progress bar over the exact-margin steps")
     add_params_argument(parser)
     add_strict_argument(parser)
 
@@ -70,7 +69,7 @@ def _validate_one(args: argparse.Namespace, factory, out) -> int:
     result = validate(traj, out, exact_steps=args.exact_steps, range_rot=args.range_rot,
                       range_trans=traj.model.settings.uncertainty.translation_range,
                       plots=not args.no_plots,
-                      progress=args.progress or sys.stderr.isatty())
+                      progress=wants_progress(args))
     print(format_table(result.summary))
     print(f"files in {out}: " + ", ".join(result.files))
     return finish(traj.info["read"], args.strict)

@@ -49,16 +49,15 @@ import math
 import numba as nb
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
 from singularity_monitor.core.kernels import tick
 from singularity_monitor.core.kernels.common import BOX_OK, SAFETY, SHRINK
 from singularity_monitor.core.kernels.element_terms import (
-    eigen,
+    configuration,
     element_twists,
-    suffixes,
-    to_reference,
+    suffix_sums,
 )
-from singularity_monitor.core.kernels.radii import pack_certified
+from singularity_monitor.core.kernels.radii import unpack_certified
+from singularity_monitor.core.kernels.warm_up import TOY_ELEMENTS, toy_tick_args
 from singularity_monitor.core.kernels.warm_up import warm_up as warm_up_tick
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
@@ -184,10 +183,7 @@ def box_scale_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip
     (the region is empty), 0 inside the region."""
     m = q.shape[0]
     E = m + 6 * locs.shape[0]
-    b0, b1, box_static = cert[0], cert[1], int(cert[2])
-    weights = cert[3:3 + E]
-    cannot = cert[3 + E:3 + 2 * E] != 0.0
-    limit = cert[3 + 2 * E:3 + 2 * E + m]
+    b0, b1, box_static, weights, cannot, limit = unpack_certified(cert, m, E)
     if lam0 <= 0.0:
         return math.inf
     if box_static != BOX_OK:
@@ -196,28 +192,12 @@ def box_scale_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip
         if prismatic[c] and abs(q[c]) > limit[c]:
             return math.nan
     nr = rows.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    p = np.empty(3)
-    for i in range(3):
-        p[i] = tip[i, 3]
-    jh = np.empty((6, m))
-    to_reference(jac, p, reference, jh)
-    lam = np.empty(nr)
-    xe = np.empty((6, nr))
-    eigen(jh, rows, lam, xe)
+    jac, frames, p, jh, lam, xe = configuration(q, twists, frames0, tip0, prismatic, rows,
+                                                reference)
     safety = SAFETY * max(1.0, abs(lam[nr - 1]))
     if lam[0] - lam0 - safety <= 0.0:
         return 0.0
-    S = np.empty((m + 1, 6))
-    Gs = np.empty((m + 1, 6, 6))
-    A = np.empty((m + 1, 3))
-    x0 = np.empty(6)
-    for i in range(6):
-        x0[i] = xe[i, 0]
-    suffixes(jh, x0, S, Gs, A)
+    S, Gs, A = suffix_sums(jh, xe)
     tw = np.empty((E, 6))
     kk = np.empty(E, dtype=np.int64)
     element_twists(jac, frames, locs, p, reference, tw, kk)
@@ -282,20 +262,8 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) these kernels now, as kernels.warm_up.warm_up
     does for its own (which it also calls)."""
     warm_up_tick()
-    twists = np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0], [0.0, -0.5, 0.0, 0.0, 0.0, 1.0]])
-    frames0 = np.repeat(np.eye(4)[None], 2, axis=0)
-    frames0[1, 0, 3] = 0.5
-    tip0 = np.eye(4)
-    tip0[0, 3] = 1.0
-    prismatic = np.zeros(2, dtype=np.bool_)
-    real = np.ones(2, dtype=np.bool_)
-    rows = np.array([0, 1, 5], dtype=np.int64)
-    locs = np.array([1], dtype=np.int64)
-    E = 8
-    q = np.array([0.1, 0.7])
-    args = (twists, frames0, tip0, prismatic, real, rows, 0, 0.01, locs,
-            pack_certified(np.full(E, 0.01), np.zeros(E, dtype=np.bool_), 0.1, 0.0,
-                              BOX_OK, np.full(2, np.inf)))
+    q, args = toy_tick_args()
+    E = TOY_ELEMENTS
     tick_kernel(q, *args, np.empty(3), np.empty(2), np.empty(2), np.empty((1, 6)),
                 np.empty((1, 6)), np.empty(E), np.empty(E), np.empty(4))
     box_scale_batch_kernel(q[None], *args, np.empty(1))

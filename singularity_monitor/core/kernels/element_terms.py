@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels.common import ROUND_FRO, inline, jit
 
 # ----------------------------------------------------------------------------------------------
@@ -59,15 +60,8 @@ def eigen(jh: np.ndarray, rows: np.ndarray, lam: np.ndarray, xe: np.ndarray) -> 
     """Eigen-decomposition of G = J J^T on the selected rows; xe (6, r): eigenvectors embedded
     in 6-space (zero on unselected rows), ascending eigenvalues in lam."""
     nr = rows.shape[0]
-    n = jh.shape[1]
     a = np.empty((nr, nr))
-    for i in range(nr):
-        for j in range(i, nr):
-            s = 0.0
-            for c in range(n):
-                s += jh[rows[i], c] * jh[rows[j], c]
-            a[i, j] = s
-            a[j, i] = s
+    kinematics.gram(jh, rows, a)
     w, vec = np.linalg.eigh(a)
     for i in range(6):
         for k in range(nr):
@@ -76,6 +70,23 @@ def eigen(jh: np.ndarray, rows: np.ndarray, lam: np.ndarray, xe: np.ndarray) -> 
         lam[k] = w[k]
         for i in range(nr):
             xe[rows[i], k] = vec[i, k]
+
+
+@inline
+def configuration(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
+                  prismatic: np.ndarray, rows: np.ndarray, reference: int) -> tuple:
+    """The state at q: (jac, frames, p, jh, lam, xe). jac, frames, p: the spatial Jacobian,
+    frames and tip position (kinematics.forward_state, eq. 2-4); jh: J in reference
+    coordinates (:func:`to_reference`); lam, xe: the eigen-decomposition of G = J J^T on the
+    rows (:func:`eigen`)."""
+    nr = rows.shape[0]
+    jac, frames, p = kinematics.forward_state(q, twists, frames0, tip0, prismatic)
+    jh = np.empty((6, q.shape[0]))
+    to_reference(jac, p, reference, jh)
+    lam = np.empty(nr)
+    xe = np.empty((6, nr))
+    eigen(jh, rows, lam, xe)
+    return jac, frames, p, jh, lam, xe
 
 
 @jit
@@ -106,6 +117,33 @@ def suffixes(jh: np.ndarray, x0: np.ndarray, S: np.ndarray, Gs: np.ndarray,
         A[c, 0] = A[c + 1, 0] + nv * nv
         A[c, 1] = A[c + 1, 1] + nv * nw
         A[c, 2] = A[c + 1, 2] + nw * nw
+
+
+@inline
+def suffix_sums(jh: np.ndarray, xe: np.ndarray) -> tuple:
+    """:func:`suffixes` into new arrays: (S, Gs, A), with y = J^T x_1 from xe's first column."""
+    m = jh.shape[1]
+    S = np.empty((m + 1, 6))
+    Gs = np.empty((m + 1, 6, 6))
+    A = np.empty((m + 1, 3))
+    x0 = np.empty(6)
+    for i in range(6):
+        x0[i] = xe[i, 0]
+    suffixes(jh, x0, S, Gs, A)
+    return S, Gs, A
+
+
+@inline
+def row_kinds(rows: np.ndarray) -> tuple:
+    """(lin, ang): whether the selected rows include linear (0-2) and angular (3-5) ones."""
+    lin = False
+    ang = False
+    for i in range(rows.shape[0]):
+        if rows[i] < 3:
+            lin = True
+        else:
+            ang = True
+    return lin, ang
 
 
 @inline
@@ -314,6 +352,22 @@ def virtual_twist(frames: np.ndarray, fi: int, axis: int, out: np.ndarray) -> No
         out[0] = frames[fi, 1, 3] * out[5] - frames[fi, 2, 3] * out[4]
         out[1] = frames[fi, 2, 3] * out[3] - frames[fi, 0, 3] * out[5]
         out[2] = frames[fi, 0, 3] * out[4] - frames[fi, 1, 3] * out[3]
+
+
+@jit
+def element_twist(e: int, m: int, jac: np.ndarray, frames: np.ndarray, locs: np.ndarray,
+                  prismatic: np.ndarray, g: np.ndarray) -> tuple:
+    """Element e's spatial twist into g and (k, translation): the first column it moves and
+    whether it is a translation. Joint c: (xi'_c, c + 1, prismatic); virtual axis a at frame
+    f: (chi'_a (eq. 16), f, a < 3)."""
+    if e < m:
+        for r in range(6):
+            g[r] = jac[r, e]
+        return e + 1, bool(prismatic[e])
+    li = (e - m) // 6
+    ax = (e - m) % 6
+    virtual_twist(frames, locs[li], ax, g)
+    return locs[li], ax < 3
 
 
 @jit

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels.common import (
     EXACT_FOUND,
     EXACT_INSIDE,
@@ -22,11 +22,11 @@ from singularity_monitor.core.kernels.common import (
     EXACT_TOUCH,
     jit,
 )
-from singularity_monitor.core.kernels.element_terms import virtual_twist
+from singularity_monitor.core.kernels.element_terms import element_twist
 from singularity_monitor.core.kernels.exact_stepping import (
     exact_direction_certified,
     exact_element,
-    lambda_at,
+    lambda_min_at,
 )
 from singularity_monitor.core.kernels.exact_trig import (
     element_matrices,
@@ -44,33 +44,15 @@ def _singular_values(Jr: np.ndarray, rows: np.ndarray, sv: np.ndarray) -> None:
     """The singular values of J0 on the rows, descending, each widened by the eigensolver's
     error on G0 (the Weyl products of exact_trig.sample_det rely on them as upper bounds)."""
     nr = rows.shape[0]
-    n = Jr.shape[1]
     G = np.empty((nr, nr))
+    kinematics.gram(Jr, rows, G)  # (the products commute: G[j, i] is the same sum as G[i, j])
     fro = 0.0
     for i in range(nr):
         for j in range(nr):
-            acc = 0.0
-            for c in range(n):
-                acc += Jr[rows[i], c] * Jr[rows[j], c]
-            G[i, j] = acc
-            fro += acc * acc
+            fro += G[i, j] * G[i, j]
     ev = np.linalg.eigvalsh(G)
     for i in range(nr):
         sv[i] = math.sqrt(max(0.0, ev[nr - 1 - i]) + 64.0 * nr * _U * math.sqrt(fro))
-
-
-@jit
-def _element_twist(e: int, m: int, jac: np.ndarray, frames: np.ndarray, locs: np.ndarray,
-                   prismatic: np.ndarray, g: np.ndarray) -> tuple:
-    """(k, translation) of element e and its spatial twist into g."""
-    if e < m:
-        for r in range(6):
-            g[r] = jac[r, e]
-        return e + 1, bool(prismatic[e])
-    li = (e - m) // 6
-    ax = (e - m) % 6
-    virtual_twist(frames, locs[li], ax, g)
-    return locs[li], ax < 3
 
 
 @jit
@@ -127,15 +109,8 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     m = q.shape[0]
     E = m + 6 * locs.shape[0]
     nr = rows.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    p0 = np.empty(3)
-    for i in range(3):
-        p0[i] = tip[i, 3]
-    lam_min = lambda_at(jac, p0, jac[:, 0].copy(), m, False, 0.0, reference, rows,
-                         np.empty((6, m)), np.empty(6))
+    jac, frames, p0 = kinematics.forward_state(q, twists, frames0, tip0, prismatic)
+    lam_min = lambda_min_at(jac, p0, reference, rows)
     Jr = np.empty((6, m))
     B = np.empty((6, m))
     C = np.empty((6, m))
@@ -151,7 +126,7 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     for e in range(E):
         if not which[e]:
             continue
-        k, translation = _element_twist(e, m, jac, frames, locs, prismatic, g)
+        k, translation = element_twist(e, m, jac, frames, locs, prismatic, g)
         tw[e] = g
         kk[e] = k
         tr[e] = translation

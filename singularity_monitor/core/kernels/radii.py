@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from singularity_monitor.core.kernels.bounds import bound_c
+from singularity_monitor.core.kernels.bounds import bound_c, falsi_update
 from singularity_monitor.core.kernels.common import SHRINK, SINGLE_EVALS, inline, jit
 
 
@@ -84,15 +84,7 @@ def single_radius(delta: float, rho: float, spec: np.ndarray, inv: np.ndarray, d
             break
         h = lo + phi_lo * (hi - lo) / (phi_lo - phi_hi)
         t = _single_relaxed(h, delta, L, fro, nn, b2, p0, p1, spec)
-        phi = t - h
-        if phi >= 0.0:
-            lo, phi_lo = h, phi
-            if h > best:
-                best = h
-        else:
-            hi, phi_hi = h, phi
-            if t > best:
-                best = t
+        lo, phi_lo, hi, phi_hi, best = falsi_update(h, t, lo, phi_lo, hi, phi_hi, best)
     return sc if sc >= best * SHRINK else best * SHRINK
 
 
@@ -232,3 +224,13 @@ def pack_certified(weights: np.ndarray, cannot: np.ndarray, b0: float, b1: float
     return np.ascontiguousarray(np.concatenate([
         [float(b0), float(b1), float(box_static)], np.asarray(weights, dtype=float),
         np.asarray(cannot, dtype=float), np.asarray(reach, dtype=float)]))
+
+
+@inline
+def unpack_certified(cert: np.ndarray, m: int, E: int) -> tuple:
+    """The parts of :func:`pack_certified`'s array for m joints and E elements: (b0, b1, box
+    status, weights (E,), cannot (E,) as booleans, limit (m,))."""
+    weights = cert[3:3 + E]
+    cannot = cert[3 + E:3 + 2 * E] != 0.0
+    limit = cert[3 + 2 * E:3 + 2 * E + m]
+    return cert[0], cert[1], int(cert[2]), weights, cannot, limit

@@ -10,7 +10,7 @@ import math
 import numba as nb
 import numpy as np
 
-from singularity_monitor.core import kinematics as K
+from singularity_monitor.core import kinematics
 from singularity_monitor.core.kernels.bounds import bound_c, bound_dprime
 from singularity_monitor.core.kernels.common import (
     BOX_EVALS,
@@ -20,14 +20,14 @@ from singularity_monitor.core.kernels.common import (
     jit,
 )
 from singularity_monitor.core.kernels.element_terms import (
-    eigen,
+    configuration,
     element,
     element_twists,
-    suffixes,
-    to_reference,
+    row_kinds,
+    suffix_sums,
     virtual_twist,
 )
-from singularity_monitor.core.kernels.radii import element_radii, spectrum
+from singularity_monitor.core.kernels.radii import element_radii, spectrum, unpack_certified
 
 # ----------------------------------------------------------------------------------------------
 # The per-tick kernel
@@ -55,24 +55,11 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
     """
     m = q.shape[0]
     E = m + 6 * locs.shape[0]
-    b0, b1, box_static = cert[0], cert[1], int(cert[2])
-    weights = cert[3:3 + E]
-    cannot = cert[3 + E:3 + 2 * E] != 0.0
-    reach = cert[3 + 2 * E:3 + 2 * E + m]
+    b0, b1, box_static, weights, cannot, reach = unpack_certified(cert, m, E)
     nr = rows.shape[0]
     nl = locs.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    p = np.empty(3)
-    for i in range(3):
-        p[i] = tip[i, 3]
-    jh = np.empty((6, m))
-    to_reference(jac, p, reference, jh)
-    lam = np.empty(nr)
-    xe = np.empty((6, nr))
-    eigen(jh, rows, lam, xe)
+    jac, frames, p, jh, lam, xe = configuration(q, twists, frames0, tip0, prismatic, rows,
+                                                reference)
     for i in range(nr):
         eig_out[i] = lam[i]
     lam_min = lam[0]
@@ -80,9 +67,9 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
 
     # --- first-order margins, exactly as kinematics.margins_kernel (eq. 9, 11, 14) ---
     mult = 1
-    while mult < nr and lam[mult] - lam_min <= K.REPEATED_TOL * scale:
+    while mult < nr and lam[mult] - lam_min <= kinematics.REPEATED_TOL * scale:
         mult += 1
-    zero_tol = K.DLAMBDA_TOL * scale
+    zero_tol = kinematics.DLAMBDA_TOL * scale
     xf = np.zeros((6, mult))
     for b in range(mult):
         for i in range(6):
@@ -107,26 +94,20 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
     for c in range(m):
         for r in range(6):
             g[r] = jac[r, c]
-        right, left = K._generator(g, suffix, c + 1, xt, xf, p, reference, mult, mbuf)
+        right, left = kinematics._generator(g, suffix, c + 1, xt, xf, p, reference, mult, mbuf)
         dcol[c] = right
-        mcol[c] = K._margin(lam_min, lam0, right, left, zero_tol)
+        mcol[c] = kinematics._margin(lam_min, lam0, right, left, zero_tol)
     for li in range(nl):
         fi = locs[li]
         for k in range(6):
             virtual_twist(frames, fi, k, g)
-            right, left = K._generator(g, suffix, fi, xt, xf, p, reference, mult, mbuf)
+            right, left = kinematics._generator(g, suffix, fi, xt, xf, p, reference, mult, mbuf)
             dloc[li, k] = right
-            mloc[li, k] = K._margin(lam_min, lam0, right, left, zero_tol)
+            mloc[li, k] = kinematics._margin(lam_min, lam0, right, left, zero_tol)
 
     # --- certified radii (docs/derivation.md §2) ---
     delta = lam_min - lam0 - SAFETY * scale
-    lin = False
-    ang = False
-    for i in range(nr):
-        if rows[i] < 3:
-            lin = True
-        else:
-            ang = True
+    lin, ang = row_kinds(rows)
     keep_lp = lamprime.shape[0] > 0  # an empty lamprime: the caller does not want it
     if lam0 <= 0.0:
         # D = {0 <= lambda < 0} is empty: nothing can enter it
@@ -149,13 +130,7 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
         box[2] = 0.0
         box[3] = BOX_OK
         return mult
-    S = np.empty((m + 1, 6))
-    Gs = np.empty((m + 1, 6, 6))
-    A = np.empty((m + 1, 3))
-    x0 = np.empty(6)
-    for i in range(6):
-        x0[i] = xe[i, 0]
-    suffixes(jh, x0, S, Gs, A)
+    S, Gs, A = suffix_sums(jh, xe)
     bk = np.empty((E, nr))
     spec = np.empty(9)
     inv = np.empty(nr)
@@ -244,30 +219,12 @@ def element_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0:
     m = q.shape[0]
     nr = rows.shape[0]
     nl = locs.shape[0]
-    jac = np.empty((6, m))
-    frames = np.empty((m + 1, 4, 4))
-    tip = np.empty((4, 4))
-    K.poe_kernel(q, twists, frames0, tip0, prismatic, jac, frames, tip)
-    p = np.empty(3)
-    for i in range(3):
-        p[i] = tip[i, 3]
-    jh = np.empty((6, m))
-    to_reference(jac, p, reference, jh)
-    eigen(jh, rows, lam, xe)
-    lin = False
-    ang = False
-    for i in range(nr):
-        if rows[i] < 3:
-            lin = True
-        else:
-            ang = True
-    S = np.empty((m + 1, 6))
-    Gs = np.empty((m + 1, 6, 6))
-    A = np.empty((m + 1, 3))
-    x0 = np.empty(6)
-    for i in range(6):
-        x0[i] = xe[i, 0]
-    suffixes(jh, x0, S, Gs, A)
+    jac, frames, p, jh, lam_q, xe_q = configuration(q, twists, frames0, tip0, prismatic, rows,
+                                                    reference)
+    lam[:] = lam_q  # into the caller's arrays
+    xe[:, :] = xe_q
+    lin, ang = row_kinds(rows)
+    S, Gs, A = suffix_sums(jh, xe)
     tw = np.empty((m + 6 * nl, 6))
     kk = np.empty(m + 6 * nl, dtype=np.int64)
     element_twists(jac, frames, locs, p, reference, tw, kk)
