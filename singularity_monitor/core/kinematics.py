@@ -14,11 +14,15 @@ velocity of the tip-frame origin p in base axes: J_ee = A(p) J with A = [[I, -ha
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
 
 from singularity_monitor.core.lie import bracket
+
+if TYPE_CHECKING:
+    from singularity_monitor.core.chain import Chain
 
 SPATIAL, END_EFFECTOR = 0, 1
 REFERENCES = {"spatial": SPATIAL, "end_effector": END_EFFECTOR}
@@ -353,7 +357,7 @@ def lambda_min_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, ti
 # Plain-numpy entry points over a Chain (set-up, tracer, tests).
 
 
-def chain_arrays(chain) -> tuple:
+def chain_arrays(chain: Chain) -> tuple:
     """The kernel's view of a chain: twists, frames at zero, tip at zero, prismatic, real."""
     return (np.ascontiguousarray(chain.twists, dtype=np.float64),
             np.ascontiguousarray(chain.frames, dtype=np.float64),
@@ -362,7 +366,7 @@ def chain_arrays(chain) -> tuple:
             np.ascontiguousarray(chain.is_real, dtype=np.bool_))
 
 
-def forward(chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def forward(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(spatial Jacobian (6, m) of every column, frames (m+1, 4, 4), tip pose (4, 4)) at q."""
     twists, frames0, tip0, prismatic, _ = chain_arrays(chain)
     q = np.ascontiguousarray(q, dtype=np.float64)
@@ -373,7 +377,8 @@ def forward(chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return jac, frames, tip
 
 
-def jacobian(chain, q: np.ndarray, reference: str = "spatial", rows: str = "full") -> np.ndarray:
+def jacobian(chain: Chain, q: np.ndarray, reference: str = "spatial",
+             rows: str = "full") -> np.ndarray:
     """J (eq. 4) of the real joints for a reference and a row choice: shape (len(rows), n_real)."""
     jac, _, tip = forward(chain, q)
     real = np.ascontiguousarray(chain.is_real, dtype=np.bool_)
@@ -390,7 +395,7 @@ def _tip_term(jac_s: np.ndarray, real: np.ndarray, p: np.ndarray, gen: np.ndarra
     return out
 
 
-def _derivative(chain, q, gens: list[tuple[np.ndarray, int]], reference: str,
+def _derivative(chain: Chain, q: np.ndarray, gens: list[tuple[np.ndarray, int]], reference: str,
                 rows: str) -> np.ndarray:
     jac_s, _, tip = forward(chain, q)
     real = np.asarray(chain.is_real, dtype=bool)
@@ -410,7 +415,7 @@ def _derivative(chain, q, gens: list[tuple[np.ndarray, int]], reference: str,
     return np.array(out)
 
 
-def jacobian_derivative(chain, q: np.ndarray, reference: str = "spatial",
+def jacobian_derivative(chain: Chain, q: np.ndarray, reference: str = "spatial",
                         rows: str = "full") -> np.ndarray:
     """dJ/dtheta_j for every column j (eq. 12, 13 with the corrected bracket): (m, rows, n_real).
 
@@ -432,8 +437,8 @@ def virtual_twists(frame: np.ndarray) -> np.ndarray:
     return out
 
 
-def virtual_jacobian_derivative(chain, q: np.ndarray, location: int, reference: str = "spatial",
-                                rows: str = "full") -> np.ndarray:
+def virtual_jacobian_derivative(chain: Chain, q: np.ndarray, location: int,
+                                reference: str = "spatial", rows: str = "full") -> np.ndarray:
     """dJ~/dalpha_{i,j} for the six virtual joints after frame index ``location`` (eq. 15, 16)."""
     _, frames, _ = forward(chain, q)
     chis = virtual_twists(frames[location])
