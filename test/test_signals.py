@@ -154,7 +154,9 @@ def test_play_stops_on_sigterm(ros_context):
         node.destroy_node()
     code, out, err = stop(proc, signal.SIGTERM)
     assert code == 0 and "Traceback" not in err, err
-    assert re.search(r"published \d+ messages on \d+ topics \(stopped by SIGTERM\)", out), out
+    # --loop: the line also says how many full passes ran (0 or more by then)
+    assert re.search(r"published \d+ messages on \d+ topics, \d+ full pass(es)? "
+                     r"\(stopped by SIGTERM\)", out), out
 
 
 def test_demo_stops_on_sigterm_with_a_finalised_bag(tmp_path):
