@@ -111,6 +111,32 @@ def test_sigint_before_the_handlers_is_exit_130_without_a_traceback():
     assert 130 in codes, codes
 
 
+#: a child that sends itself SIGINT the moment numpy's C core imports ``datetime``: the
+#: KeyboardInterrupt is raised inside that import, and numpy reports it as an ImportError
+#: ("PyCapsule_Import could not import module datetime"; what CI caught at a 0.1 s delay)
+_SIGINT_INSIDE_NUMPYS_IMPORT = """
+import os, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
+assert "numpy" not in sys.modules and "datetime" not in sys.modules
+def hook(event, args):
+    if event == "import" and args[0] == "datetime" and "numpy" in sys.modules:
+        os.kill(os.getpid(), signal.SIGINT)
+sys.addaudithook(hook)
+from singularity_monitor.commands.main import main
+sys.exit(main(["analyze", "--positions", "Q7"]))
+""".replace("Q7", Q7)
+
+
+def test_sigint_inside_a_c_extensions_import_is_exit_130():
+    """A Ctrl-C that an import turns into another exception is still a Ctrl-C: exit 130, no
+    traceback (before: numpy's ImportError traceback, exit 1)."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    done = subprocess.run([sys.executable, "-c", _SIGINT_INSIDE_NUMPYS_IMPORT], cwd=REPO,
+                          env=env, capture_output=True, text=True, timeout=pace.timeout(120))
+    assert done.returncode == 130 and "Traceback" not in done.stderr, (done.returncode,
+                                                                        done.stderr)
+
+
 @pytest.mark.parametrize("option, value", [
     ("--lambda0", "1_0"), ("--lambda0", "١٠"), ("--lambda0", "0x10"), ("--length-scale", "٣"),
     ("--translation-uncertainty", "1_0"), ("--joint-uncertainty", "0.1,١"),

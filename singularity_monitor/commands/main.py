@@ -106,11 +106,25 @@ EXIT_BROKEN_PIPE = 128 + 13
 def main(argv: Sequence[str] | None = None, *, prog: str = MODULE_PROG,
          console: str | None = None) -> int:
     """Run one command; its exit status. Never a traceback: a Ctrl-C before the command's own
-    handlers are installed (while the parser's modules import) is exit 130 too."""
+    handlers are installed (while the parser's modules import) is exit 130 too.
+
+    The handler is installed before anything heavy imports, because a KeyboardInterrupt raised
+    inside a C extension's import comes out as another exception (numpy's import of
+    ``datetime`` turns it into an ImportError): the recorded request, not the exception's type,
+    says it was a Ctrl-C. SIGTERM as SIGINT: the offline commands stop as on Ctrl-C at the next
+    safe point (no partial output file; singularity_monitor/interrupt.py); the ROS commands
+    replace both with a stop request (ros/spin.py: bag finalised, exit 0)."""
+    interrupt.install()
     try:
         return _main(argv, prog, console)
     except KeyboardInterrupt:
         return 130
+    except Exception:
+        if interrupt.requested():  # a Ctrl-C that an import turned into another exception
+            return 130
+        raise
+    finally:
+        interrupt.restore()
 
 
 def _main(argv: Sequence[str] | None, prog: str, console: str | None) -> int:
@@ -127,10 +141,6 @@ def _main(argv: Sequence[str] | None, prog: str, console: str | None) -> int:
     if ros_args and args.command not in ROS_COMMANDS:
         args._parser.error("takes no --ros-args")
     args.ros_args = ros_args
-    # SIGTERM as SIGINT: the offline commands stop as on Ctrl-C at the next safe point (no
-    # partial output file; singularity_monitor/interrupt.py); the ROS commands replace both
-    # with a stop request (ros/spin.py: bag finalised, exit 0).
-    interrupt.install()
     try:
         code = int(args._module.run(args) or 0)
         sys.stdout.flush()  # a full or closed stdout fails here, not at interpreter exit
@@ -155,8 +165,6 @@ def _main(argv: Sequence[str] | None, prog: str, console: str | None) -> int:
         _error(args._parser.prog, f"cannot write {exc.filename}: {why}" if exc.filename
                else f"cannot write the output: {why}")
         return 2
-    finally:
-        interrupt.restore()
 
 
 def _error(prog: str, why: str) -> None:
