@@ -109,7 +109,7 @@ setup(
     name=PACKAGE,
     version=VERSION,
     packages=find_packages(exclude=["test", "bench"]),
-    package_data={PACKAGE: ["offline/templates/*"]},  # report.html and fleet_report.html
+    package_data={PACKAGE: ["offline/templates/*"]},  # the report pages (jinja2 templates)
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

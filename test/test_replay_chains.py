@@ -7,6 +7,7 @@ per-arm messages (the merge per chain)."""
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from rclpy.serialization import serialize_message
 from robots import PR2_FULL, PinArm, pin_lambda_min
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from test_report import CHROMIUM, parse, render
 
 from singularity_monitor.commands.main import main
 from singularity_monitor.core.urdf import parse_urdf
@@ -145,3 +147,53 @@ def test_fleet_of_both_arms_gives_each_chain_its_replay_minimum(dual_arm_bag, tm
             (row,) = list(csv.DictReader(handle))
         assert float(row["lambda_min"]) == pytest.approx(want["lambda_min"]["min"], rel=1e-9)
         assert int(row["ticks"]) == want["ticks"] == 40
+
+
+def _pin_min_lambda(urdf, names, chain) -> float:
+    """The chain's smallest λmin over the bag's 40 configurations, from Pinocchio."""
+    arm = PinArm(urdf, BASE, TIPS[chain], names[chain])
+    rng = np.random.default_rng(20)
+    q0 = {c: rng.uniform(-1.0, 1.0, 7) for c in TIPS}
+    return min(pin_lambda_min(arm, q0[chain] + 0.03 * k * np.arange(1, 8) / 7, "spatial",
+                              [0, 1, 2, 3, 4, 5]) for k in range(40))
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="headless Chromium is not installed")
+@pytest.mark.parametrize("command", ["replay", "validate"])
+def test_the_chains_page_leads_with_each_chains_verdict(dual_arm_bag, tmp_path, capsys,
+                                                       command):
+    """OUT/report.html of a two-chain run, rendered in headless Chromium: one row per chain
+    with that chain's own banner (the right arm's λ0 is set above its smallest λmin, which
+    Pinocchio gives, so it enters D: ERROR; the left arm's below it: outside D), the worst
+    level heading the page, and links that open each chain's page."""
+    bag, urdf, names = dual_arm_bag
+    lam = {c: _pin_min_lambda(urdf, names, c) for c in TIPS}
+    params = params_file(tmp_path / "p.yaml", left={"lambda_0": 0.5 * lam["left"]},
+                         right={"lambda_0": 1.5 * lam["right"]})
+    out = tmp_path / "out"
+    extra = ["--exact-steps", "3"] if command == "validate" else []
+    assert main([command, str(bag), "--out", str(out), "--params", str(params), "--no-plots",
+                 *extra]) == 0
+    assert f"every chain's verdict: {out / 'report.html'}" in capsys.readouterr().out
+    dom, probe, shot = render(out / "report.html", tmp_path / "browser")
+    assert probe["ready"] == "complete"
+    cells = parse(dom)
+    for chain, first in (("left", "Stays outside the singular region D"),
+                         ("right", "ENTERS the singular region D")):
+        row = [t for _, t in cells.row(id=f"chain-{chain}")]
+        page = (out / chain / "report.html").read_text(encoding="utf-8")
+        level = re.search(r'class="verdict (\w+)"', page).group(1)
+        assert row[0] == chain and row[1] == f"{BASE} → {TIPS[chain]}"
+        assert row[2] == {"ok": "OK", "warn": "WARN", "bad": "ERROR"}[level]
+        assert row[3].startswith(first), (chain, row[3])
+        banner = json.loads((out / chain / "summary.json").read_text())["verdict"]["lines"]
+        assert row[3].split("\n") == banner
+        link = next(a for tag, a in cells.tags if tag == "a" and a.get("id") == f"link-{chain}")
+        assert (out / link["href"]).resolve() == (out / chain / "report.html").resolve()
+    assert cells.row(id="chain-right")[2][1] == "ERROR"
+    assert re.search(r'class="verdict bad" id="verdict"', dom)
+    from PIL import Image
+
+    with Image.open(shot) as im:  # the banner tinted red by the page's own stylesheet
+        top = np.asarray(im.convert("RGB"))[:400].reshape(-1, 3)
+    assert np.all(top == (253, 236, 234), axis=1).sum() > 5000

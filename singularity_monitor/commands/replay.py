@@ -9,7 +9,8 @@ when the robot is the PR2 left arm. MCAP and SQLite3 (.db3) bags are read.
 
 --params FILE reads the chain and model parameters from a monitor params file (ROS 2 format,
 ``/**: ros__parameters:``); with ``chains: [left, right]`` (a dual-arm robot) every chain is
-replayed, one output set per chain in OUT/<chain>/, and the summary is printed per chain.
+replayed, one output set per chain in OUT/<chain>/, and the summary is printed per chain;
+OUT/report.html leads with every chain's verdict and links to each chain's page.
 Options given on the command line apply to every chain.
 
 A truncated bag or a damaged chunk is read as far as it can be: summary.json's "read" and
@@ -184,7 +185,10 @@ def model_factory(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from singularity_monitor.offline.replay import replay, replay_chains
+    from singularity_monitor.offline.report import REPORT_FILE
 
     options = dict(joint_states_topic=args.joint_states,
                    progress=wants_progress(args),
@@ -205,6 +209,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"== chain {chain}")
         print_summary(result)
         code = max(code, finish(result.summary["read"], args.strict))
+    print(f"every chain's verdict: {Path(args.out) / REPORT_FILE}")
     return code
 
 

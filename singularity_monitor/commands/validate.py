@@ -7,7 +7,8 @@ exact margins (certified root isolation, docs/derivation.md §1) at the bottlene
 even subsample of the trajectory, with first-order/exact ratios, certified radii checked
 against them and the uncertainty box over every tick. Writes OUT/summary.json, plots and
 OUT/report.html (all of it on one self-contained page). With --params FILE holding
-``chains: [left, right]`` (a dual-arm robot) each chain is validated into OUT/<chain>/.
+``chains: [left, right]`` (a dual-arm robot) each chain is validated into OUT/<chain>/, and
+OUT/report.html leads with every chain's verdict.
 
 Example:
   python -m singularity_monitor validate --out validate_out
@@ -49,16 +50,25 @@ def run(args: argparse.Namespace) -> int:
 
     chains = chain_arguments(args)
     code = 0
+    summaries = {}
     for chain, ns in chains.items():
         if chain:
             print(f"== chain {chain}")
         out = Path(args.out) / chain if chain else Path(args.out)
         factory = naming_chain(chain, model_factory(ns)) if chain else model_factory(ns)
-        code = max(code, _validate_one(ns, factory, out))
+        chain_code, summaries[chain] = _validate_one(ns, factory, out)
+        code = max(code, chain_code)
+    if list(chains) != [""]:
+        from singularity_monitor import resources
+        from singularity_monitor.offline.report import chains_report
+
+        bag = args.bag or str(resources.reference_bag())
+        page = chains_report(Path(args.out), "validate", bag, summaries)
+        print(f"every chain's verdict: {Path(args.out) / page}")
     return code
 
 
-def _validate_one(args: argparse.Namespace, factory, out) -> int:
+def _validate_one(args: argparse.Namespace, factory, out) -> tuple[int, dict]:
     from singularity_monitor import resources
     from singularity_monitor.offline.replay import read_trajectory
     from singularity_monitor.offline.validate import format_table, validate
@@ -72,4 +82,4 @@ def _validate_one(args: argparse.Namespace, factory, out) -> int:
                       progress=wants_progress(args))
     print(format_table(result.summary))
     print(f"files in {out}: " + ", ".join(result.files))
-    return finish(traj.info["read"], args.strict)
+    return finish(traj.info["read"], args.strict), result.summary

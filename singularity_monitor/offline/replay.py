@@ -185,7 +185,8 @@ def replay_chains(bag, out_dir, factories: dict[str, ModelFactory], urdf_given: 
     that chain alone (the same merge, evaluation and summary: each chain's pass is one
     single-chain replay, so the bag is read once per chain). The whole ``out_dir`` is staged
     and swapped in at the end, as :func:`replay` does: a stop leaves every chain's earlier
-    outputs whole. ``options``: :func:`replay`'s keyword arguments."""
+    outputs whole. ``out_dir/report.html`` leads with every chain's verdict and links to each
+    chain's page. ``options``: :func:`replay`'s keyword arguments."""
     bag, out_dir = Path(bag), Path(out_dir)
     args: dict[str, Any] = dict(joint_states_topic=None, progress=False, plot_locations=None,
                                 plots=True, block=BLOCK, uncertainty=None,
@@ -200,6 +201,9 @@ def replay_chains(bag, out_dir, factories: dict[str, ModelFactory], urdf_given: 
             (stage.path / chain).mkdir()
             r = _replay_into(bag, stage.path / chain, factory, urdf_given, **args)
             out[chain] = ReplayResult(r.summary, out_dir / chain, r.files)
+        from singularity_monitor.offline.report import chains_report
+
+        chains_report(stage.path, "replay", str(bag), {c: r.summary for c, r in out.items()})
         stage.commit()
     return out
 

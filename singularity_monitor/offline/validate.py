@@ -234,6 +234,7 @@ def _summary_head(traj: Trajectory, res, factors: Sequence[float]) -> dict[str, 
     lambda_min (eq. 5)."""
     model, t = traj.model, traj.t
     return {"trajectory": traj.info, "robot": model.chain.robot_name,
+            "base_link": model.chain.base_link, "tip_link": model.chain.tip_link,
             "lambda_0": float(model.settings.lambda_0),
             "reference": model.settings.reference, "rows": model.settings.rows,
             "length_scale": float(model.settings.length_scale),

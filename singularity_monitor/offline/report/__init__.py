@@ -24,14 +24,16 @@ import numpy as np
 from singularity_monitor.offline.plots import field_label, lambda_unit
 from singularity_monitor.offline.report import elements, guarantee
 from singularity_monitor.offline.report.captions import caption
+from singularity_monitor.offline.report.chains import PAGE, chains_report
 from singularity_monitor.offline.report.paper import PAPER, is_pr2, paper_offsets, paper_table
 from singularity_monitor.offline.report.render import figure, render, write_atomic
 from singularity_monitor.offline.report.run import Run, aggregates, given_uncertainty
 from singularity_monitor.offline.report.views import num, row, seconds, table
 
-__all__ = ["PAPER", "REPORT_FILE", "replay_report", "validate_report", "write_page"]
+__all__ = ["PAPER", "REPORT_FILE", "chains_report", "replay_report", "validate_report",
+           "write_page"]
 
-REPORT_FILE = "report.html"
+REPORT_FILE = PAGE
 
 
 def replay_report(out_dir, summary: dict, model, series, files: Sequence[str],
@@ -97,7 +99,12 @@ def validate_report(out_dir, summary: dict, traj, res, files: Sequence[str],
 
 
 def write_page(out_dir: Path, run: Run) -> str:
-    return write_atomic(out_dir / REPORT_FILE, render("report.html", **_context(run, out_dir)))
+    """Write the page; its banner is also recorded in ``run.summary["verdict"]`` ({"cls": ok |
+    warn | bad, "lines": [...]}), so summary.json and a chains index (:mod:`.chains`) say what
+    the page says."""
+    context = _context(run, out_dir)
+    run.summary["verdict"] = context["verdict"]
+    return write_atomic(out_dir / REPORT_FILE, render("report.html", **context))
 
 
 def _context(run: Run, out_dir: Path) -> dict[str, Any]:
