@@ -281,6 +281,9 @@ def test_exact_keys_come_from_the_slow_thread(urdf_text):
             for e, v in zip(s.model.elements[part], exact[part]):
                 assert float(d[f"exact/{e.key}"]) == v == slow.exact[s.model.elements.index(e)]
         assert s.slow.computed >= 1
+        # its kernels run serially on it: numba's OpenMP pool would spin a second thread
+        # after every witness search, on the core the joint_states thread needs
+        assert s.slow.kernel_threads == 1
     finally:
         s.close()
 

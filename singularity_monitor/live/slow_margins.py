@@ -46,6 +46,8 @@ class SlowMargins:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self.computed = 0
+        #: numba threads of the kernels this thread calls (set when it starts: 1)
+        self.kernel_threads: int | None = None
         self._thread: threading.Thread | None = None
         if self.rate > 0:
             self._thread = threading.Thread(target=self._run, name="slow_margins", daemon=True)
@@ -86,6 +88,13 @@ class SlowMargins:
                           now if submitted_at is None else submitted_at)
 
     def _run(self) -> None:
+        import numba
+
+        # the witness search is a parallel kernel: on numba's OpenMP pool its second thread
+        # spins after every call, on a core the joint_states thread needs (issue 20: exact
+        # and witness at 10 Hz cost 3 % of a core per chain instead of 0.3 %)
+        numba.set_num_threads(1)  # per calling thread
+        self.kernel_threads = numba.get_num_threads()
         period = 1.0 / self.rate
         while not self._stop.is_set():
             self._wake.wait()
