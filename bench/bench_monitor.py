@@ -25,8 +25,9 @@ include two DDS hops and this process's own delays (it shares the cores with the
 
 ``--chains both`` (issue 20 §2) runs the full PR2 (example-robot-data's, both arms) twice on
 the same joint_states carrying both arms' 14 joints: first the one-chain node on the left arm,
-then one node monitoring both arms (``chains: [left, right]``); it prints both reports and the
-two CPU figures side by side with their ratio (target <= 1.3x). Ticks, skips and latency are
+then one node monitoring both arms (``chains: [left, right]``), ``--pairs N`` times (default
+3) alternately; it prints every report, each pair's CPU figures and ratio, and judges the
+median ratio (target <= 1.3x). Ticks, skips and latency are
 the left chain's (``~/left/scalars``, ``<node>: left lambda_min``) in the two-arm run.
 
 Targets (issue 18): every message ticked or counted as skipped (ticked, unstarved); monitor
@@ -136,18 +137,28 @@ def main() -> int:
     ap.add_argument("--chains", choices=("left", "both"), default="left",
                     help="left: the package's PR2 left arm (default); both: the full PR2, one "
                     "arm then both arms in one node, CPU side by side")
+    ap.add_argument("--pairs", type=int, default=3, metavar="N",
+                    help="--chains both: N one-arm/both-arms pairs, run alternately (the "
+                    "median ratio is judged: one pair moves by +-0.2 on this machine)")
     a = ap.parse_args()
     if a.chains == "left":
         return measure(a, "left")[0]
-    code, one = measure(a, "one")
-    print()
-    code2, both = measure(a, "both")
-    ratio = both / one if one > 0 else float("nan")
-    print(f"\nnode CPU, full PR2, joint_states of both arms at {a.rate:g} Hz "
-          f"(load {os.getloadavg()[0]:.1f}):")
-    print(f"  one arm (left): {one:.1f} %   both arms: {both:.1f} %   ratio {ratio:.2f}")
-    print(f"target {'met    ' if ratio <= 1.3 else 'NOT met'}: both arms <= 1.3 x one arm")
-    return max(code, code2)
+    code, ratios = 0, []
+    for k in range(max(1, a.pairs)):
+        c1, one = measure(a, "one")
+        print()
+        c2, both = measure(a, "both")
+        print()
+        code = max(code, c1, c2)
+        ratios.append(both / one if one > 0 else float("nan"))
+        print(f"pair {k + 1}: one arm (left) {one:.1f} %, both arms {both:.1f} %, ratio "
+              f"{ratios[-1]:.2f} (load {os.getloadavg()[0]:.1f})\n")
+    ratio = float(np.median(ratios))
+    print(f"node CPU, full PR2, joint_states of both arms at {a.rate:g} Hz: both arms / one arm "
+          f"per pair {', '.join(f'{r:.2f}' for r in ratios)}; median {ratio:.2f}")
+    print(f"target {'met    ' if ratio <= 1.3 else 'NOT met'}: both arms <= 1.3 x one arm "
+          "(median of the pairs)")
+    return code
 
 
 def full_pr2_text() -> str:
