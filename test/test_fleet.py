@@ -36,7 +36,9 @@ UR5_JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist
 PANDA_JOINTS = [f"panda_joint{k}" for k in range(1, 8)]
 CHAINS = ["--chain", f"panda={PANDA.base},{PANDA.tip}", "--chain", f"ur5={UR5.base},{UR5.tip}"]
 MAX_TICKS = 1000
-IGNORED = ("files", "plot_decimation", "fleet")  # outputs and inputs, not results
+# outputs and inputs, not results; verdict: the banner of report.html, which fleet does not
+# write per bag (its page is the fleet report)
+IGNORED = ("files", "plot_decimation", "fleet", "verdict")
 
 
 @pytest.fixture(scope="module")
