@@ -147,6 +147,19 @@ def test_fleet_of_both_arms_gives_each_chain_its_replay_minimum(dual_arm_bag, tm
             (row,) = list(csv.DictReader(handle))
         assert float(row["lambda_min"]) == pytest.approx(want["lambda_min"]["min"], rel=1e-9)
         assert int(row["ticks"]) == want["ticks"] == 40
+    # OUT/report.html: each chain's fleet verdict, whether it enters D from Pinocchio's λmin
+    bag_, urdf, names = dual_arm_bag
+    cells = parse((out / "report.html").read_text(encoding="utf-8"))
+    for chain in TIPS:
+        entering = int(_pin_min_lambda(urdf, names, chain) < 0.02)
+        row = [t for _, t in cells.row(id=f"chain-{chain}")]
+        assert row[1] == f"{BASE} → {TIPS[chain]}"
+        assert row[3].split("\n")[0] == (f"1 bag: 1 read, 0 could not be read; {entering} of 1 "
+                                         "enter the singular region D."), row[3]
+        assert (row[2] == "ERROR") == bool(entering)  # no witness search per tick in a fleet
+        assert row[5] == f"{chain}/fleet_report.html"
+        link = next(a for tag, a in cells.tags if tag == "a" and a.get("id") == f"link-{chain}")
+        assert (out / link["href"]).is_file()
 
 
 def _pin_min_lambda(urdf, names, chain) -> float:

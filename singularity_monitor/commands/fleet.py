@@ -137,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
     from singularity_monitor.commands.replay import naming_chain
     from singularity_monitor.offline.fleet import run_fleet
     from singularity_monitor.offline.fleet.bags import find_bags
+    from singularity_monitor.offline.fleet.report import chain_entry
+    from singularity_monitor.offline.report import chains_report
 
     options = {}
     for chain, ns in chain_arguments(args).items():
@@ -149,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
     bags = find_bags(args.bags)  # a glob that matches nothing: one line before any cluster
     client = client_for(args)
     code = 0
+    entries = {}
     try:
         for chain, chain_options in options.items():
             result = run_fleet(bags, Path(args.out) / chain if chain else args.out,
@@ -156,7 +159,13 @@ def run(args: argparse.Namespace) -> int:
                                progress=wants_progress(args), found=True)
             if chain:
                 print(f"== chain {chain}")
+                entries[chain] = chain_entry(result.rows)
             code = max(code, report(result, args.strict))
+        if entries:
+            index = chains_report(Path(args.out), "fleet", args.bags[0] if len(args.bags) == 1
+                                  else f"{len(args.bags)} locations", entries,
+                                  page="fleet_report.html")
+            print(f"every chain's verdict: {Path(args.out) / index}")
     finally:
         cluster = client.cluster
         client.close()

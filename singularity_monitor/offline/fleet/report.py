@@ -24,7 +24,7 @@ from singularity_monitor.offline.plots import D_COLOR, field_label
 from singularity_monitor.offline.report.render import render, write_atomic
 from singularity_monitor.offline.report.views import Row, cell, row, table
 
-__all__ = ["write_report"]
+__all__ = ["box_sentence", "chain_entry", "verdict", "write_report"]
 
 def _png(fig) -> str:
     buf = io.BytesIO()
@@ -136,6 +136,46 @@ def _box_text(r: dict) -> str:
     return f"{head}: {n[0]:,} / {n[1]:,} / {n[2]:,}"
 
 
+def _box_counts(ok: Sequence[dict]) -> tuple[int, int, int]:
+    """(bags with unsafe ticks, bags with ticks not certified, bags with a box stated)."""
+    return (sum(1 for r in ok if (r.get("box_unsafe_ticks") or 0) > 0),
+            sum(1 for r in ok if (r.get("box_not_certified_ticks") or 0) > 0),
+            sum(1 for r in ok if r.get("box_certified_ticks") is not None))
+
+
+def box_sentence(ok: Sequence[dict]) -> str:
+    """The fleet's uncertainty-box outcome over the bags read (``ok``), in one sentence."""
+    unsafe, not_cert, stated = _box_counts(ok)
+    return (f"Uncertainty box (every stated error at once), per bag: {unsafe} of {stated} "
+            f"bags have unsafe ticks, {not_cert} have ticks that are not certified."
+            if stated else "No bag carries a box certificate.")
+
+
+def verdict(rows: Sequence[dict]) -> dict[str, Any]:
+    """The banner of one fleet run, as the single-bag report's (``{"cls": ok | warn | bad,
+    "lines": [...]}``): bad when a bag enters D or has a box witness, warn when a bag could not
+    be read or has ticks without a box certificate. The fleet summary has no certified radii
+    per element, so no element guarantee enters the level."""
+    ok = [r for r in rows if not r.get("error")]
+    entering = sum(1 for r in ok if (r.get("singular_ticks") or 0) > 0)
+    unsafe, not_cert, _ = _box_counts(ok)
+    n, failed = len(rows), len(rows) - len(ok)
+    lines = [f"{n} bag{'s' if n != 1 else ''}: {len(ok)} read, {failed} could not be read; "
+             f"{entering} of {len(ok)} enter the singular region D.", box_sentence(ok)]
+    cls = "bad" if entering or unsafe else ("warn" if len(ok) < len(rows) or not_cert else "ok")
+    return {"cls": cls, "lines": lines}
+
+
+def chain_entry(rows: Sequence[dict]) -> dict[str, Any]:
+    """What the chains' page (offline.report.chains) shows of one chain's fleet run."""
+    ok = [r for r in rows if not r.get("error")]
+    lams = [r["lambda_min"] for r in ok if r.get("lambda_min") is not None]
+    first = ok[0] if ok else {}
+    return {"base_link": first.get("base_link"), "tip_link": first.get("tip_link"),
+            "lambda_0": first.get("lambda_0"),
+            "lambda_min": {"min": min(lams) if lams else None}, "verdict": verdict(rows)}
+
+
 def write_report(out: Path, rows: Sequence[dict], hist: np.ndarray | None,
                  counts: dict[str, int], bins: np.ndarray) -> str:
     """Write ``out/fleet_report.html`` (whole or not at all); its file name."""
@@ -153,16 +193,11 @@ def write_report(out: Path, rows: Sequence[dict], hist: np.ndarray | None,
     bags = table(header, _bag_rows(ok, p), id="bags")
     errors = table(["bag", "error"], [row([r["bag"], r["error"]], class_="err")
                                       for r in failed], id="failed") if failed else None
-    unsafe = sum(1 for r in ok if (r.get("box_unsafe_ticks") or 0) > 0)
-    not_cert = sum(1 for r in ok if (r.get("box_not_certified_ticks") or 0) > 0)
-    stated = sum(1 for r in ok if r.get("box_certified_ticks") is not None)
     text = render(
         "fleet_report.html", title="Fleet report", rows=len(rows), ok=len(ok),
         computed=counts.get("computed", 0), skipped=counts.get("skipped", 0),
         failed=len(failed), ticks=f"{ticks:,}", hours=f"{hours:.2f}",
         lambda_0=None if lambda_0 is None else f"{lambda_0:g}",
-        box=(f"Uncertainty box (every stated error at once), per bag: {unsafe} of {stated} "
-             f"bags have unsafe ticks, {not_cert} have ticks that are not certified."
-             if stated else "No bag carries a box certificate."),
+        box=box_sentence(ok),
         figure=_figures(rows, hist, lambda_0, bins), label=label, bags=bags, errors=errors)
     return write_atomic(out / "fleet_report.html", text)
