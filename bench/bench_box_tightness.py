@@ -7,7 +7,7 @@ uncertainty location), with 0.002 rad per joint, 1 mm per translation and 0.002 
 rotation:
 
 * s_c: the certified box scale, today's (max of bounds C and D', docs/derivation.md §2), the
-  congruence certificate alone (core/kernels/box_congruence.py) and the published one (the max);
+  congruence certificate alone (core/kernels/congruence.py) and the published one (the max);
 * s_u: the smallest scale at which an adversarial search finds a point inside the region:
   multi-start L-BFGS-B (the first-order worst corner, random vertices) minimising lambda_min
   over the box scaled by s, bracketed from the first-order estimate and bisected on s; every
@@ -15,8 +15,8 @@ rotation:
   not the package's kernels), so s_u is an upper bound of the true unsafe scale and s_c / s_u
   a lower bound of the true tightness;
 * the distribution of s_c / s_u (median, p10, p90) and the violations (s_c > s_u: must be 0);
-* the per-tick cost: kernels.tick.tick_kernel against kernels.box_congruence.tick_kernel
-  (the one the models call) on the same configurations, side by side, as a ratio.
+* the per-tick cost of kernels.tick.tick_kernel (the one the models call: the three box
+  certificates from one forward kinematics and eigen-decomposition).
 
 Run: AMENT_PREFIX_PATH=$PWD/.venv PYTHONPATH=$PWD .venv/bin/python bench/bench_box_tightness.py
 (--configs 25 per arm by default, a few minutes on a quiet 2-core machine; --quick: 4 configs)
@@ -38,7 +38,8 @@ from paths import erd_robots
 from robots import arm_case, our_chain, random_configurations
 
 from singularity_monitor.core.certified import CertifiedModel, Uncertainty
-from singularity_monitor.core.kernels import box_congruence, tick
+from singularity_monitor.core.kernels import tick
+from singularity_monitor.core.kernels.warm_up import warm_up
 from singularity_monitor.core.margins import MarginModel, MarginSettings
 
 LAMBDA_0 = 0.01
@@ -120,26 +121,18 @@ class Adversary:
         return hi
 
 
-def tick_cost(cm: CertifiedModel, qs: np.ndarray, repeat: int) -> tuple[float, float]:
-    """(us per call of kernels.tick.tick_kernel, of box_congruence.tick_kernel),
-    interleaved on the same configurations."""
+def tick_cost(cm: CertifiedModel, qs: np.ndarray, repeat: int) -> float:
+    """us per call of kernels.tick.tick_kernel (the one the models call: bounds C, D' and the
+    congruence certificate from one forward kinematics) on the configurations."""
     args = cm.tick_args()
     nr, m, nl, E = len(cm._rows), cm.n, len(cm._locs), cm.size
     out = (np.empty(nr), np.empty(m), np.empty(m), np.empty((nl, 6)), np.empty((nl, 6)),
-           np.empty(E), np.empty(0), np.empty(4))
-    t_ck = t_bc = 0.0
+           np.empty(E), np.empty(0), np.empty(5))
+    t0 = time.perf_counter()
     for _ in range(repeat):
-        t0 = time.perf_counter()
         for q in qs:
             tick.tick_kernel(q, *args, *out)
-        t1 = time.perf_counter()
-        for q in qs:
-            box_congruence.tick_kernel(q, *args, *out)
-        t2 = time.perf_counter()
-        t_ck += t1 - t0
-        t_bc += t2 - t1
-    k = repeat * len(qs)
-    return t_ck / k * 1e6, t_bc / k * 1e6
+    return (time.perf_counter() - t0) / (repeat * len(qs)) * 1e6
 
 
 def pct(a: np.ndarray) -> str:
@@ -173,8 +166,7 @@ def run_arm(spec, configs: int, seed: int, unc: Uncertainty) -> dict:
         s_u = adv.unsafe_scale(max(min(s_fo, 100.0), res.box_scale, 1e-3), signs, rng)
         rows.append((res.lambda_min, old, res.box_scale_k, res.box_scale, s_u, s_fo))
     a = np.array(rows)
-    us_ck, us_bc = tick_cost(cm, qs, 20)
-    return {"name": name, "E": cm.size, "n": chain.n, "rows": a, "us": (us_ck, us_bc)}
+    return {"name": name, "E": cm.size, "n": chain.n, "rows": a, "us": tick_cost(cm, qs, 20)}
 
 
 def main(argv=None) -> int:
@@ -193,7 +185,7 @@ def main(argv=None) -> int:
     if unknown:
         ap.error(f"unknown arm(s): {', '.join(unknown)}")
     unc = Uncertainty(joint=0.002, translation=0.001, rotation=0.002)
-    box_congruence.warm_up()
+    warm_up()
     print(f"lambda_0 {LAMBDA_0}, spatial, rows full, every location; joints {unc.joint} rad, "
           f"translations {unc.translation} m, rotations {unc.rotation} rad")
     violations = 0
@@ -215,9 +207,7 @@ def main(argv=None) -> int:
         print(f"  s_c / s_u published    {pct(pub / s_u)}")
         print(f"  gain published / today {pct(pub / old)}")
         print(f"  violations (s_c > s_u) {int(np.sum(pub > s_u))}")
-        print(f"  tick cost: kernels.tick.tick_kernel {r['us'][0]:.1f} us, "
-              f"box_congruence.tick_kernel {r['us'][1]:.1f} us (ratio "
-              f"{r['us'][1] / r['us'][0]:.2f})")
+        print(f"  tick cost: kernels.tick.tick_kernel {r['us']:.1f} us")
     print(f"\nviolations in all: {violations}")
     return 1 if violations else 0
 

@@ -172,7 +172,7 @@ def run_case(name: str, ref: str, args, rng: np.random.Generator, budget: int) -
 
 
 # ----------------------------------------------------------------------------------------------
-# The congruence box certificate (issue 17 §2, core/kernels/box_congruence.py) on its own
+# The congruence box certificate (issue 17 §2, core/kernels/congruence.py) on its own
 
 
 def verify_box(args, rng: np.random.Generator) -> tuple[list[str], int]:

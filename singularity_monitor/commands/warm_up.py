@@ -31,7 +31,7 @@ PROGRESS = "compiling the margin kernels once:"
 def _certified() -> None:
     """Theorems 1-2's certified radii, the exact margins and the box certificates (the
     congruence kernel's warm-up runs the tick, exact and witness kernels' too)."""
-    from singularity_monitor.core.kernels.box_congruence import warm_up
+    from singularity_monitor.core.kernels.warm_up import warm_up
 
     warm_up()
 

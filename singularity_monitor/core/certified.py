@@ -36,7 +36,7 @@ For the uncertainty box (every joint by up to ``joint``, every t* by ``translati
 ``rotation``, all at once): ``box_scale`` = the largest certified s (the box scaled by s is
 guaranteed outside the region; s >= 1: the configured uncertainty is safe; inf when the box is
 empty): the max of bounds C, D' and the congruence certificate (``box_scale_k``,
-:mod:`singularity_monitor.core.kernels.box_congruence`, issue 17 §2), NaN with ``box_reason``
+:mod:`singularity_monitor.core.kernels.congruence`, issue 17 §2), NaN with ``box_reason``
 when no certificate can be given (an unlimited prismatic joint, or a prismatic joint beyond its
 limits); ``outcome`` = "certified" (s >= 1), "unsafe" (a witness: a point of the box,
 re-evaluated with the real kinematics, with lambda_min < lambda_0) or "not_certified"
@@ -51,10 +51,10 @@ search's best point; the nominal lambda_min inside the region; NaN where no sear
 box status (N,), lambda_min, and with ``first_order=True`` the first-order margins and dlambda
 (N, E); with ``keep_witness=True`` the witness points (N, E).
 
-Kernels (for a tick that wants one call): ``kernels.box_congruence.tick_kernel(q,
+Kernels (for a tick that wants one call): ``kernels.tick.tick_kernel(q,
 *cm.tick_args(), eig, dcol, mcol, dloc, mloc, radius, lamprime, box)`` writes exactly
 ``margins_kernel``'s outputs (bit for bit) plus the radii and box = [scale, scale_C, scale_D',
-status(, scale_congruence)] (kernels.tick.tick_kernel, then the congruence scale);
+status(, scale_congruence)] from one forward kinematics;
 ``tick_batch_kernel`` over rows; ``warm_up()`` compiles them.
 
 Nothing here imports ROS; bad input raises :class:`~singularity_monitor.errors.ModelError` or
@@ -74,7 +74,7 @@ from singularity_monitor.core.constants import ChainConstants, chain_constants
 from singularity_monitor.core.exact import MAXIT as EXACT_MAXIT
 from singularity_monitor.core.exact import TOL as EXACT_TOL
 from singularity_monitor.core.exact import ExactResult, ExactSolver
-from singularity_monitor.core.kernels import box_congruence
+from singularity_monitor.core.kernels import tick
 from singularity_monitor.core.kernels.common import (
     BOX_NO_CONSTANTS,
     BOX_OK,
@@ -241,7 +241,7 @@ class Certified:
     box_reason: str | None
     outcome: str
     witness: Witness | None
-    #: the congruence certificate alone (kernels/box_congruence.py; box_scale is the max of
+    #: the congruence certificate alone (kernels/congruence.py; box_scale is the max of
     #: it, C and D'); s_u: the smallest scale with a known witness (inf: none found within
     #: UNSAFE_FACTOR, NaN: not searched) and that witness
     box_scale_k: float = math.nan
@@ -364,8 +364,7 @@ class CertifiedModel:
         return q
 
     def tick_args(self) -> TickArgs:
-        """The static arguments of kernels.tick.tick_kernel (and of
-        kernels.box_congruence.tick_kernel, which the models call) after q."""
+        """The static arguments of kernels.tick.tick_kernel after q."""
         twists, frames0, tip0, prismatic, real = self._arrays
         cert = pack_certified(self._w, self.cannot_change, self.b0, self.b1,
                                  self._box_static, self._limit)
@@ -402,9 +401,8 @@ class CertifiedModel:
         buf = np.empty(nr + 3 * E + 5)
         eig, dl, fo = buf[:nr], buf[nr:nr + E], buf[nr + E:nr + 2 * E]
         radius, box = buf[nr + 2 * E:nr + 3 * E], buf[nr + 3 * E:]
-        mult = box_congruence.tick_kernel(q, *self._tick, eig, dl[:m], fo[:m],
-                              dl[m:].reshape(nl, 6), fo[m:].reshape(nl, 6), radius, _EMPTY,
-                              box)
+        mult = tick.tick_kernel(q, *self._tick, eig, dl[:m], fo[:m], dl[m:].reshape(nl, 6),
+                                fo[m:].reshape(nl, 6), radius, _EMPTY, box)
         if not math.isfinite(eig[0]) or np.isnan(radius).any():
             raise KinematicsError("non-finite numbers in the certified kernel at this "
                                   "configuration")
@@ -536,9 +534,9 @@ class CertifiedModel:
         dl, fo = np.empty((N, E)), np.empty((N, E))
         radius, box = np.empty((N, E)), np.empty((N, 4))
         mult = np.empty(N, dtype=np.int64)
-        box_congruence.tick_batch_kernel(qs, *self._tick, eig, dl[:, :m], fo[:, :m],
-                             dl[:, m:].reshape(N, nl, 6), fo[:, m:].reshape(N, nl, 6), radius,
-                             np.empty((N, 0)), box, mult)
+        tick.tick_batch_kernel(qs, *self._tick, eig, dl[:, :m], fo[:, :m],
+                               dl[:, m:].reshape(N, nl, 6), fo[:, m:].reshape(N, nl, 6), radius,
+                               np.empty((N, 0)), box, mult)
         lamprime = dl.copy() if witness else dl  # the kernels' units: the corners' signs
         if first_order:
             self._to_physical(radius, fo, dl)

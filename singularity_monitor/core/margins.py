@@ -37,7 +37,7 @@ from singularity_monitor.core.chain import Chain
 from singularity_monitor.core.defaults import DEFAULT_LAMBDA_0
 from singularity_monitor.core.elements import BASE, VIRTUAL_AXES, Element
 from singularity_monitor.core.extremes import Bottleneck, bottleneck
-from singularity_monitor.core.kernels import box_congruence
+from singularity_monitor.core.kernels import tick
 from singularity_monitor.errors import KinematicsError, ModelError
 
 __all__ = ["BASE", "BatchMargins", "DEFAULT_LAMBDA_0", "MarginModel", "MarginSettings", "Margins",
@@ -443,8 +443,8 @@ class MarginModel:
                     float(self.settings.lambda_0), self._locs, eig, dcol, mcol, dloc, mloc)
             else:  # margins, certified radii and box scale in one compiled call
                 assert radius is not None and box is not None
-                mult = box_congruence.tick_kernel(q, *self._tick_args, eig, dcol, mcol, dloc,
-                                                  mloc, radius, _NO_LAMPRIME, box)
+                mult = tick.tick_kernel(q, *self._tick_args, eig, dcol, mcol, dloc, mloc,
+                                        radius, _NO_LAMPRIME, box)
         except Exception as exc:  # noqa: BLE001 - LinAlgError, numba SystemError, ...
             raise _kernel_error(exc) from None
         if self.certifier is None:
@@ -492,8 +492,8 @@ class MarginModel:
                     float(self.settings.lambda_0), self._locs, eig, dcol, mcol, dloc, mloc, mult)
             else:
                 radius, box = np.empty((n_cfg, E)), np.empty((n_cfg, 4))
-                box_congruence.tick_batch_kernel(qs, *self._tick_args, eig, dcol, mcol, dloc,
-                                                 mloc, radius, np.empty((n_cfg, 0)), box, mult)
+                tick.tick_batch_kernel(qs, *self._tick_args, eig, dcol, mcol, dloc, mloc,
+                                       radius, np.empty((n_cfg, 0)), box, mult)
         except Exception as exc:  # noqa: BLE001
             raise _kernel_error(exc) from None
         real = self._real

@@ -570,7 +570,7 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel a joint_states message goes through:
     the decoder's checks, the merge, the window's range, the margins and certified tick
     kernels, and the slow thread's exact margins and witness search."""
-    from singularity_monitor.core.kernels.box_congruence import warm_up as warm_up_certified
+    from singularity_monitor.core.kernels.warm_up import warm_up as warm_up_certified
     from singularity_monitor.core.kinematics import warm_up as warm_up_kinematics
 
     joint_state_merge.warm_up()

@@ -1,6 +1,7 @@
 """The per-tick kernel (derivation.md §2, §4): lambda_min and the first-order margins exactly as
 :func:`singularity_monitor.core.kinematics.margins_kernel` (eq. 9, 11, 14), plus the certified
-radius of every element and the certified scale of the uncertainty box, from one forward
+radius of every element and the certified scale of the uncertainty box (bounds C, D' and the
+congruence certificate of :mod:`singularity_monitor.core.kernels.congruence`), from one forward
 kinematics and one eigen-decomposition; :func:`tick_batch_kernel` runs it over rows and
 :func:`element_kernel` exposes the per-element quantities to tests and benchmarks."""
 from __future__ import annotations
@@ -19,6 +20,7 @@ from singularity_monitor.core.kernels.common import (
     SAFETY,
     jit,
 )
+from singularity_monitor.core.kernels.congruence import congruence_scale
 from singularity_monitor.core.kernels.element_terms import (
     configuration,
     element,
@@ -50,8 +52,13 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
     joints).
     Outputs: radius (E,) certified radii (0 inside the region); lamprime (E,) lambda'_e with x_1
     (the witness corner's signs; pass an empty array to skip it); box = [scale, scale_C,
-    scale_D', status].
+    scale_D', status] and, when box has a fifth entry, the congruence scale alone in box[4]
+    (scale is the largest of the three: each certifies the box).
     Returns the multiplicity of lambda_min (as margins_kernel).
+
+    The congruence scale (kernels.congruence) reuses this kernel's J, eigen-decomposition,
+    suffix Grams and element twists: computed from q in a kernel of its own it cost 17-18 us
+    per PR2 tick on top of this kernel's 20 us (docs/monitor.md, "Several chains").
     """
     m = q.shape[0]
     E = m + 6 * locs.shape[0]
@@ -119,7 +126,14 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
         box[1] = math.inf
         box[2] = math.inf
         box[3] = BOX_OK
+        if box.shape[0] > 4:
+            box[4] = math.inf
         return mult
+    status = box_static
+    if status == BOX_OK:
+        for c in range(m):
+            if prismatic[c] and abs(q[c]) > reach[c]:
+                status = BOX_OUTSIDE_LIMITS
     if delta <= 0.0:
         for e in range(E):
             radius[e] = 0.0
@@ -129,6 +143,8 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
         box[1] = 0.0
         box[2] = 0.0
         box[3] = BOX_OK
+        if box.shape[0] > 4:  # without constants the congruence scale is unknown, not 0
+            box[4] = 0.0 if status == BOX_OK else math.nan
         return mult
     S, Gs, A = suffix_sums(jh, xe)
     bk = np.empty((E, nr))
@@ -171,22 +187,23 @@ def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np
                 box_bk[j] += we * bk[e, j]
 
     # --- the uncertainty box (docs/derivation.md §2, §4) ---
-    status = box_static
-    if status == BOX_OK:
-        for c in range(m):
-            if prismatic[c] and abs(q[c]) > reach[c]:
-                status = BOX_OUTSIDE_LIMITS
     if status != BOX_OK:
         box[0] = math.nan
         box[1] = math.nan
         box[2] = math.nan
+        sk = math.nan
     else:
         sc = bound_c(rho, box_a, b0, b1)
         sd = bound_dprime(delta, box_L, box_a, b0, b1, box_bk, lam, lam0, BOX_EVALS)
-        box[0] = sc if sc >= sd else sd
+        sk = congruence_scale(lam, xe, lam0, SAFETY * scale, tw, kk, Gs, reference, weights,
+                              cannot, b0, b1)
+        best = sc if sc >= sd else sd
+        box[0] = sk if sk > best else best  # best where sk is NaN
         box[1] = sc
         box[2] = sd
     box[3] = status
+    if box.shape[0] > 4:
+        box[4] = sk
     return mult
 
 

@@ -49,16 +49,9 @@ import math
 import numba as nb
 import numpy as np
 
-from singularity_monitor.core.kernels import tick
-from singularity_monitor.core.kernels.common import BOX_OK, SAFETY, SHRINK
-from singularity_monitor.core.kernels.element_terms import (
-    configuration,
-    element_twists,
-    suffix_sums,
-)
-from singularity_monitor.core.kernels.radii import unpack_certified
-from singularity_monitor.core.kernels.warm_up import TOY_ELEMENTS, toy_tick_args
-from singularity_monitor.core.kernels.warm_up import warm_up as warm_up_tick
+from singularity_monitor.core.kernels.common import SHRINK
+
+__all__ = ["BISECT_STEPS", "ROUND_SVD", "ROUND_W", "congruence_scale"]
 
 _jit = nb.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
@@ -171,99 +164,3 @@ def congruence_scale(lam: np.ndarray, xe: np.ndarray, lam0: float, safety: float
         else:
             hi = s
     return lo * SHRINK
-
-
-@_jit
-def box_scale_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
-                     prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
-                     lam0: float, locs: np.ndarray, cert: np.ndarray) -> float:
-    """The congruence box scale at q from kernels.tick.tick_kernel's static arguments
-    (cert packed by kernels.radii.pack_certified). NaN where the box constants do not
-    apply (cert's status, or a prismatic joint beyond its limits), inf with lambda_0 <= 0
-    (the region is empty), 0 inside the region."""
-    m = q.shape[0]
-    E = m + 6 * locs.shape[0]
-    b0, b1, box_static, weights, cannot, limit = unpack_certified(cert, m, E)
-    if lam0 <= 0.0:
-        return math.inf
-    if box_static != BOX_OK:
-        return math.nan
-    for c in range(m):
-        if prismatic[c] and abs(q[c]) > limit[c]:
-            return math.nan
-    nr = rows.shape[0]
-    jac, frames, p, jh, lam, xe = configuration(q, twists, frames0, tip0, prismatic, rows,
-                                                reference)
-    safety = SAFETY * max(1.0, abs(lam[nr - 1]))
-    if lam[0] - lam0 - safety <= 0.0:
-        return 0.0
-    S, Gs, A = suffix_sums(jh, xe)
-    tw = np.empty((E, 6))
-    kk = np.empty(E, dtype=np.int64)
-    element_twists(jac, frames, locs, p, reference, tw, kk)
-    return congruence_scale(lam, xe, lam0, safety, tw, kk, Gs, reference, weights, cannot,
-                            b0, b1)
-
-
-def tick_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
-                prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
-                lam0: float, locs: np.ndarray, cert: np.ndarray, eig_out: np.ndarray,
-                dcol: np.ndarray, mcol: np.ndarray, dloc: np.ndarray, mloc: np.ndarray,
-                radius: np.ndarray, lamprime: np.ndarray, box: np.ndarray) -> int:
-    """kernels.tick.tick_kernel (same arguments and outputs) with the box scale box[0]
-    raised to the congruence scale where that is larger (both certify the box). A box of 5
-    or more entries also gets the congruence scale alone in box[4].
-
-    Two compiled calls from Python, not one compiled function calling both: measured, numba's
-    code for a function that calls kernels.tick.tick_kernel and box_scale_kernel was
-    5x slower than the two calls apart (PR2: 113 us against 20 + 17 us)."""
-    mult = tick.tick_kernel(q, twists, frames0, tip0, prismatic, real, rows, reference, lam0,
-                          locs, cert, eig_out, dcol, mcol, dloc, mloc, radius, lamprime, box)
-    sk = box_scale_kernel(q, twists, frames0, tip0, prismatic, real, rows, reference, lam0,
-                          locs, cert)
-    if sk > box[0]:  # False for NaN: a box without constants stays NaN
-        box[0] = sk
-    if box.shape[0] > 4:
-        box[4] = sk
-    return mult
-
-
-@nb.njit(cache=True, nogil=True, parallel=True, error_model="numpy")
-def box_scale_batch_kernel(qs: np.ndarray, twists: np.ndarray, frames0: np.ndarray,
-                           tip0: np.ndarray, prismatic: np.ndarray, real: np.ndarray,
-                           rows: np.ndarray, reference: int, lam0: float, locs: np.ndarray,
-                           cert: np.ndarray, out: np.ndarray) -> None:
-    """:func:`box_scale_kernel` over the rows of qs (N, n) into out (N,)."""
-    for i in nb.prange(qs.shape[0]):
-        out[i] = box_scale_kernel(qs[i], twists, frames0, tip0, prismatic, real, rows,
-                                  reference, lam0, locs, cert)
-
-
-def tick_batch_kernel(qs: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: np.ndarray,
-                      prismatic: np.ndarray, real: np.ndarray, rows: np.ndarray, reference: int,
-                      lam0: float, locs: np.ndarray, cert: np.ndarray, eig_out: np.ndarray,
-                      dcol: np.ndarray, mcol: np.ndarray, dloc: np.ndarray, mloc: np.ndarray,
-                      radius: np.ndarray, lamprime: np.ndarray, box: np.ndarray,
-                      mult: np.ndarray) -> None:
-    """:func:`tick_kernel` over the rows of qs (N, n); outputs gain a leading N axis."""
-    tick.tick_batch_kernel(qs, twists, frames0, tip0, prismatic, real, rows, reference, lam0,
-                         locs, cert, eig_out, dcol, mcol, dloc, mloc, radius, lamprime, box,
-                         mult)
-    sk = np.empty(qs.shape[0])
-    box_scale_batch_kernel(qs, twists, frames0, tip0, prismatic, real, rows, reference, lam0,
-                           locs, cert, sk)
-    raise_ = sk > box[:, 0]  # False for NaN
-    box[raise_, 0] = sk[raise_]
-    if box.shape[1] > 4:
-        box[:, 4] = sk
-
-
-def warm_up() -> None:
-    """Compile (or load from numba's cache) these kernels now, as kernels.warm_up.warm_up
-    does for its own (which it also calls)."""
-    warm_up_tick()
-    q, args = toy_tick_args()
-    E = TOY_ELEMENTS
-    tick_kernel(q, *args, np.empty(3), np.empty(2), np.empty(2), np.empty((1, 6)),
-                np.empty((1, 6)), np.empty(E), np.empty(E), np.empty(4))
-    box_scale_batch_kernel(q[None], *args, np.empty(1))
