@@ -181,9 +181,13 @@ def _window(state: MonitorState) -> tuple:
             state.health.lost_gaps, state.health.q_lo.tobytes(), state.health.q_hi.tobytes())
 
 
-def test_state_batch_equals_one_by_one():
+@pytest.mark.parametrize("tick_topics", ["every", "newest"])
+def test_state_batch_equals_one_by_one(tick_topics):
+    """The vectorised window and input-health update of a batch (issue 20: the per-tick
+    Python cost a second chain adds) leave what one tick at a time leaves; the ticks handed
+    out for publishing are every one, or the newest of each batch."""
     urdf, raws = reference_joint_states(120)
-    one, batch = MonitorState(config()), MonitorState(config())
+    one, batch = MonitorState(config()), MonitorState(config(tick_topics=tick_topics))
     for s in (one, batch):
         assert s.set_robot_description(urdf) is None
         s.health.publishers = 1  # sequence gaps count with one publisher matched
@@ -196,8 +200,12 @@ def test_state_batch_equals_one_by_one():
         result = batch.on_raw_batch([(r, 0.001, q) for r, q in zip(raws[part], seqs[part])],
                                     0.0)
         assert result.skipped == 0
-        assert [k for k, _ in result.ticks] == list(range(len(raws[part])))
-        for (_, m), ref in zip(result.ticks, latest[part]):
+        index = list(range(len(raws[part])))
+        if tick_topics == "newest":
+            index = index[-1:]
+        assert [k for k, _ in result.ticks] == index
+        assert batch.latest is result.ticks[-1][1]
+        for (_, m), ref in zip(result.ticks, [latest[part][k] for k in index]):
             assert m.values.keys() == ref.values.keys()
             for name in m.values:
                 assert np.asarray(m[name]).tobytes() == np.asarray(ref[name]).tobytes(), name
@@ -208,7 +216,7 @@ def test_state_batch_equals_one_by_one():
 
 def test_state_skips_late_states_but_never_the_newest():
     urdf, raws = reference_joint_states(20)
-    state = MonitorState(config(skip_backlog=0.04, tick_period=0.01))
+    state = MonitorState(config(skip_backlog=0.04, tick_period=0.01, tick_topics="every"))
     state.set_robot_description(urdf)
     lags = [0.5] * 15 + [0.01] * 4 + [0.9]  # the newest is late too: still evaluated
     result = state.on_raw_batch([(r, lag, None) for r, lag in zip(raws, lags)], 0.0)
@@ -255,3 +263,15 @@ def test_window_keeps_a_missing_certificate():
     w.add(nan_tick)
     w.add(ticks[2])
     assert math.isnan(w.scale_min)
+    # the batched update keeps it too: within a batch, and from an earlier batch
+    rows = [ticks[1], nan_tick, ticks[2]]
+    values = {k: np.array([t.values[k] for t in rows]) for k in ("lambda_min", "margin",
+              "certified", "certified_scale", "box_outcome")}
+    w.reset()
+    w.add_batch(values, ticks[0].lambda_0)
+    assert math.isnan(w.scale_min) and w.ticks == 3
+    w.add_batch({k: v[2:] for k, v in values.items()}, ticks[0].lambda_0)
+    assert math.isnan(w.scale_min)
+    w.reset()
+    w.add_batch({k: v[:1] for k, v in values.items()}, ticks[0].lambda_0)
+    assert w.scale_min == float(ticks[1]["certified_scale"])

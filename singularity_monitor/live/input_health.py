@@ -133,6 +133,14 @@ class InputHealth:
         if q.shape[0] == self.q_lo.shape[0]:
             _widen(q, self.q_lo, self.q_hi)
 
+    def tick_batch(self, qs: np.ndarray) -> None:
+        """:meth:`tick` for every row of qs (N, n), in one pass (the batched tick path)."""
+        self.ticks_total += qs.shape[0]
+        if qs.shape[1] == self.q_lo.shape[0]:
+            # fmin/fmax skip NaN, as _widen's comparisons do
+            np.fmin(self.q_lo, np.fmin.reduce(qs, axis=0), out=self.q_lo)
+            np.fmax(self.q_hi, np.fmax.reduce(qs, axis=0), out=self.q_hi)
+
     def kernel_failed(self, reason: str) -> None:
         self.kernel_errors += 1
         self.kernel_error = clean(reason)

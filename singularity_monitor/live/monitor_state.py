@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from singularity_monitor.core import schema
-from singularity_monitor.core.margins import MarginModel, Margins, NoteCode
+from singularity_monitor.core.margins import BatchMargins, MarginModel, Margins, NoteCode
 from singularity_monitor.core.schema import FIELDS
 from singularity_monitor.core.urdf import Robot, parse_urdf
 from singularity_monitor.data import joint_state_cdr, joint_state_merge, run_config
@@ -62,9 +62,10 @@ _KERNEL_ERRORS = (SingularityMonitorError, ArithmeticError, ValueError, np.linal
 @dataclass(frozen=True)
 class TickBatch:
     """What :meth:`MonitorState.on_raw_batch` made of one wake-up's messages: ``ticks`` the
-    evaluated ticks in message order, as (index of the message in the batch, margins);
-    ``skipped`` complete states not evaluated (late, not the newest); ``rejected`` the
-    reason the last refused message was refused, or None."""
+    evaluated ticks whose per-tick topics are published, in message order, as (index of the
+    message in the batch, margins): every one with ``tick_topics: every``, the newest with
+    ``newest``; ``skipped`` complete states not evaluated (late, not the newest);
+    ``rejected`` the reason the last refused message was refused, or None."""
 
     ticks: list[tuple[int, Margins]]
     skipped: int
@@ -290,13 +291,8 @@ class MonitorState:
         if len(keep) < len(lags):
             kept = set(keep)
             self._skipped([states[j] for j in range(len(lags)) if j not in kept])
-        ticks = []
-        last = None
-        for j, m in zip(keep, self._evaluate_all([states[j] for j in keep])):
-            if m is not None:
-                self._ticked(m, states[j], now)
-                ticks.append((index[j], m))
-                last = j
+        ticks, last = self._tick_all([states[j] for j in keep], [index[j] for j in keep], now)
+        last = None if last is None else keep[last]
         model = self.model
         if last is not None and model is not None:
             if model.certifier is not None:  # the slow thread works on the newest tick only
@@ -325,22 +321,47 @@ class MonitorState:
             if lam < lambda_0:
                 w.singular_ticks += 1
 
-    def _evaluate_all(self, states: list[np.ndarray]) -> list[Margins | None]:
-        """The margins of every state (None where the kernel could not give a number, counted
-        as a kernel failure): one batch call, or one call per state when the batch failed
-        (so one bad configuration does not cost the others their tick)."""
+    def _tick_all(self, states: list[np.ndarray], index: list[int], now: float
+                  ) -> tuple[list[tuple[int, Margins]], int | None]:
+        """Evaluate the states and enter every tick (the latest value, the window, the input
+        health), in message order: (the ticks to publish as (index, margins), the position
+        in ``states`` of the newest tick or None). Several states: one batch call and one
+        vectorised window update (the per-tick Python cost is what a second chain adds,
+        issue 20); one state, or a batch the kernel refused: one call per state, so one bad
+        configuration does not cost the others their tick."""
         model = self.model
-        if not states or model is None:
-            return []
-        if len(states) > 1:
+        if len(states) > 1 and model is not None:
             try:
                 bm = model.evaluate_batch(np.array(states))
             except _KERNEL_ERRORS:
                 pass
             else:
-                return [Margins(model, {k: (None if v is None else v[i])
-                                        for k, v in bm.values.items()}, bm.eigenvalues[i])
-                        for i in range(len(states))]
+                qs = np.array(states)
+                self.window.add_batch(bm.values, float(model.settings.lambda_0))
+                self.health.tick_batch(qs)
+                self._last_tick = now
+                end = len(states) - 1
+                rows = range(len(states)) if self.config.tick_topics == "every" else (end,)
+                ticks = [(index[i], _row(bm, i)) for i in rows]
+                self.latest = ticks[-1][1]
+                return ticks, end
+        ticks = []
+        last: int | None = None
+        for j, m in enumerate(self._evaluate_all(states)):
+            if m is not None:
+                self._ticked(m, states[j], now)
+                ticks.append((index[j], m))
+                last = j
+        if self.config.tick_topics != "every":
+            ticks = ticks[-1:]
+        return ticks, last
+
+    def _evaluate_all(self, states: list[np.ndarray]) -> list[Margins | None]:
+        """The margins of every state, one call each (None where the kernel could not give a
+        number, counted as a kernel failure)."""
+        model = self.model
+        if not states or model is None:
+            return []
         out: list[Margins | None] = []
         for q in states:
             try:
@@ -552,6 +573,12 @@ class MonitorState:
         self._window_began = time.monotonic()
         health.reset()
         return statuses
+
+
+def _row(bm: BatchMargins, i: int) -> Margins:
+    """Row i of a batch as one tick's margins (the values :meth:`MarginModel.evaluate` gives)."""
+    return Margins(bm.model, {k: (None if v is None else v[i]) for k, v in bm.values.items()},
+                   bm.eigenvalues[i])
 
 
 def _tick_values(model: MarginModel, m: Margins | None) -> tuple[tuple[str, str], ...]:

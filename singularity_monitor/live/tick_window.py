@@ -8,6 +8,8 @@ resets it.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -52,6 +54,35 @@ class TickWindow:
             if not scale >= self.scale_min and not math.isnan(self.scale_min):
                 self.scale_min = scale
             self.outcome_worst = max(self.outcome_worst, int(m["box_outcome"]))
+
+    def add_batch(self, values: Mapping[str, Any], lambda_0: float) -> None:
+        """:meth:`add` for every row of a batch's field values (``BatchMargins.values``: a
+        leading N axis), in one pass: the same minima (np.minimum's NaN propagation is the
+        reduction's), the same NaN-sticky box scale and worst outcome."""
+        lam = np.asarray(values["lambda_min"], dtype=float)
+        n = lam.shape[0]
+        if n == 0:
+            return
+        self.ticks += n
+        low = float(np.fmin.reduce(lam))  # NaN rows skipped, as add's comparison does
+        if low < self.lambda_min:
+            self.lambda_min = low
+        prim = values[self.primary]
+        np.minimum(self.minimum, prim.min(axis=0), out=self.minimum)
+        singular = lam < lambda_0  # Margins.singular (eq. 5)
+        inside = int(np.count_nonzero(singular))
+        self.singular_ticks += inside
+        if inside < n:
+            np.minimum(self.minimum_outside, prim[~singular].min(axis=0),
+                       out=self.minimum_outside)
+        if self.certified:
+            np.minimum(self.certified_min, values["certified"].min(axis=0),
+                       out=self.certified_min)
+            scales = np.asarray(values["certified_scale"], dtype=float)
+            if not math.isnan(self.scale_min):  # a NaN, once seen, stays (as in add)
+                self.scale_min = (math.nan if np.isnan(scales).any()
+                                  else min(self.scale_min, float(scales.min())))
+            self.outcome_worst = max(self.outcome_worst, int(np.max(values["box_outcome"])))
 
     def reset(self) -> None:
         self.ticks = self.singular_ticks = self.skipped = 0

@@ -351,10 +351,8 @@ class MonitorNode(Node):
                 state = io.state
                 state.health.burst(len(taken))
                 result = state.on_raw_batch(batch, now, fallback=_rclpy_decode)
-                ticks = result.ticks
-                if ticks and state.config.tick_topics == "newest":
-                    ticks = ticks[-1:]
-                outs.append((io, [io.serialise(taken[k][0], m) for k, m in ticks]))
+                # the ticks tick_topics publishes (every one, or the newest)
+                outs.append((io, [io.serialise(taken[k][0], m) for k, m in result.ticks]))
                 if result.rejected is not None:
                     rejected.append(io.label + result.rejected)
         for reason in rejected:
