@@ -135,14 +135,18 @@ def suffix_sums(jh: np.ndarray, xe: np.ndarray) -> tuple:
 
 @inline
 def row_kinds(rows: np.ndarray) -> tuple:
-    """(lin, ang): whether the selected rows include linear (0-2) and angular (3-5) ones."""
-    lin = False
-    ang = False
+    """(lin, ang): whether the selected rows include linear (0-2) and angular (3-5) ones.
+
+    np.bool_, not the literals True/False: numba types a literal argument as Literal[bool] and
+    compiles every callee it reaches once more for it (issue 19: four copies of the exact
+    search's _point, 47 s of a cold compile)."""
+    lin = np.bool_(False)
+    ang = np.bool_(False)
     for i in range(rows.shape[0]):
         if rows[i] < 3:
-            lin = True
+            lin = np.bool_(True)
         else:
-            ang = True
+            ang = np.bool_(True)
     return lin, ang
 
 

@@ -77,12 +77,14 @@ def _fallback(jac: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translatio
     sp = np.empty(2, dtype=np.int64)
     if translation:
         for side in range(2):
+            # translation, not the literal True (or False below): a literal argument makes
+            # numba compile the whole stepping search once more (element_terms.row_kinds)
             out[side], st[side], sp[side] = exact_direction_certified(
-                jac, p0, g, k, True, 1.0 - 2.0 * side, reference, rows, lam0, rng, tol, maxit,
-                0.0)
+                jac, p0, g, k, translation, 1.0 - 2.0 * side, reference, rows, lam0, rng, tol,
+                maxit, 0.0)
     else:
-        exact_element(jac, p0, g, k, False, reference, rows, lam0, rng, tol, maxit, out, st,
-                      sp)
+        exact_element(jac, p0, g, k, translation, reference, rows, lam0, rng, tol, maxit, out,
+                      st, sp)
     for side in range(2):
         res[side, 0] = out[side]
         found = st[side] == EXACT_FOUND or st[side] == EXACT_TOUCH
@@ -116,7 +118,8 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
     C = np.empty((6, m))
     sv = np.empty(nr)
     g = np.zeros(6)
-    element_matrices(jac, p0, g, m, False, reference, Jr, B, C)  # Jr alone (k = m: no column)
+    # Jr alone (k = m: no column); np.bool_: no literal (element_terms.row_kinds)
+    element_matrices(jac, p0, g, m, np.bool_(False), reference, Jr, B, C)
     _singular_values(Jr, rows, sv)
     tw = np.zeros((E, 6))
     kk = np.zeros(E, dtype=np.int64)
@@ -141,7 +144,7 @@ def exact_kernel(q: np.ndarray, twists: np.ndarray, frames0: np.ndarray, tip0: n
                   EXACT_NOT_REACHED if lam0 <= 0.0 else EXACT_INSIDE, METHOD_SHORTCUT,
                   value, lower, upper, status, steps, method)
         elif cannot[e] or (not translation and k == 0 and reference == 1):
-            _fill(e, math.inf, EXACT_NOT_REACHED, METHOD_SHORTCUT, value, lower, upper,
+            _fill(e, math.inf, np.int64(EXACT_NOT_REACHED), METHOD_SHORTCUT, value, lower, upper,
                   status, steps, method)
         elif copy_of >= 0:
             for side in range(2):

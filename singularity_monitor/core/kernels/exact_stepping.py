@@ -112,8 +112,9 @@ def lambda_at(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, translation
 def lambda_min_at(J0: np.ndarray, p0: np.ndarray, reference: int, rows: np.ndarray) -> float:
     """lambda_min(G) of J0 itself: :func:`lambda_at` with no column moved (k = n, d = 0)."""
     n = J0.shape[1]
-    return lambda_at(J0, p0, J0[:, 0].copy(), n, False, 0.0, reference, rows, np.empty((6, n)),
-                     np.empty(6))
+    # np.bool_: no literal argument, no second compile (element_terms.row_kinds)
+    return lambda_at(J0, p0, J0[:, 0].copy(), n, np.bool_(False), 0.0, reference, rows,
+                     np.empty((6, n)), np.empty(6))
 
 
 @jit
@@ -386,7 +387,7 @@ def exact_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, transla
     for x in (0.3719, -0.8123):
         d = x * (math.pi if trig else rng)
         if trig:
-            _trig_taylor(coef_a, coef_b, d, 0, 1.0, t)
+            _trig_taylor(coef_a, coef_b, d, np.int64(0), 1.0, t)  # np.int64: no literal
         else:
             _poly_taylor(coef_a, d / rng, 1.0, t)
         fd = f_direct(J0, p0, g, k, translation, d, reference, rows, lam0, jh, gh)

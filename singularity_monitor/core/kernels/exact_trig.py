@@ -305,8 +305,9 @@ def rotation_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, refe
         interp += coef[kk] * math.cos(kk * d) + coef[4 + kk] * math.sin(kk * d)
     _, Ec = sample_det(Jr, B, C, rows, math.sin(d), 1.0 - math.cos(d), lam0, sv, norms,
                        nr, a)
-    direct = f_direct(J0, p0, g, k, False, d, reference, rows, lam0, np.empty(J0.shape),
-                       np.empty(6))
+    # np.bool_: no literal argument, no second compile (element_terms.row_kinds)
+    direct = f_direct(J0, p0, g, k, np.bool_(False), d, reference, rows, lam0,
+                      np.empty(J0.shape), np.empty(6))
     if not abs(interp - direct) <= 1e-9 * big + 10.0 * (Ec + 9.0 * dcoef):
         return False
     _not_reached(res, visits)
@@ -339,7 +340,7 @@ def rotation_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int, refe
                     tmp = bern[j]
                     bern[j] = bern[8 - j]
                     bern[8 - j] = tmp
-            done, vis = _direction(bern, 8, e, piece, out, leaf)
+            done, vis = _direction(bern, np.int64(8), e, piece, out, leaf)  # no literal
             visits[side] += vis
             if done:
                 if out[1] <= rng:
@@ -390,7 +391,8 @@ def translation_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int,
             width = hi_d - lo_d
             for j in range(5):
                 d = sign * (lo_d + width * CHEB_NODES_4[j])
-                p[j], dp[j] = sample_det(Jr, B, C, rows, d, 0.0, lam0, sv, norms, 2, a)
+                p[j], dp[j] = sample_det(Jr, B, C, rows, d, 0.0, lam0, sv, norms,
+                                         np.int64(2), a)
             e = 0.0
             big = 0.0
             for i in range(5):
@@ -410,12 +412,12 @@ def translation_element(J0: np.ndarray, p0: np.ndarray, g: np.ndarray, k: int,
                 interp = 0.0
                 for j in range(5):
                     interp += bern[j] * _bern_basis(j, x)
-                _, Ec = sample_det(Jr, B, C, rows, d, 0.0, lam0, sv, norms, 2, a)
-                direct = f_direct(J0, p0, g, k, True, d, reference, rows, lam0,
-                                   np.empty(J0.shape), np.empty(6))
+                _, Ec = sample_det(Jr, B, C, rows, d, 0.0, lam0, sv, norms, np.int64(2), a)
+                direct = f_direct(J0, p0, g, k, np.bool_(True), d, reference, rows, lam0,
+                                  np.empty(J0.shape), np.empty(6))
                 if not abs(interp - direct) <= 1e-9 * big + 10.0 * (Ec + e):
                     return False
-            done, vis = _direction(bern, 4, e, 2, out, leaf)
+            done, vis = _direction(bern, np.int64(4), e, np.int64(2), out, leaf)
             visits[side] += vis
             if done:
                 if lo_d + width * out[1] <= rng:
