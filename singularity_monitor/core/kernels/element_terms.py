@@ -140,8 +140,8 @@ def row_kinds(rows: np.ndarray) -> tuple:
     np.bool_, not the literals True/False: numba types a literal argument as Literal[bool] and
     compiles every callee it reaches once more for it (issue 19: four copies of the exact
     search's _point, 47 s of a cold compile)."""
-    lin = np.bool_(False)
-    ang = np.bool_(False)
+    lin: np.bool_ = np.bool_(False)
+    ang: np.bool_ = np.bool_(False)
     for i in range(rows.shape[0]):
         if rows[i] < 3:
             lin = np.bool_(True)
