@@ -246,6 +246,11 @@ class BatchMargins(_Result):
     def table(self, cols: Sequence[schema.Column]) -> np.ndarray:
         return schema.table(cols, self.values)
 
+    def row(self, i: int) -> Margins:
+        """Configuration i's margins: the values :meth:`MarginModel.evaluate` gives there."""
+        return Margins(self.model, {k: (None if v is None else v[i])
+                                    for k, v in self.values.items()}, self.eigenvalues[i])
+
 
 @dataclass(eq=False)
 class MarginModel:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from singularity_monitor.core import schema
-from singularity_monitor.core.margins import BatchMargins, MarginModel, Margins, NoteCode
+from singularity_monitor.core.margins import MarginModel, Margins, NoteCode
 from singularity_monitor.core.schema import FIELDS
 from singularity_monitor.core.urdf import Robot, parse_urdf
 from singularity_monitor.data import joint_state_cdr, joint_state_merge, run_config
@@ -61,11 +61,9 @@ _KERNEL_ERRORS = (SingularityMonitorError, ArithmeticError, ValueError, np.linal
 
 @dataclass(frozen=True)
 class TickBatch:
-    """What :meth:`MonitorState.on_raw_batch` made of one wake-up's messages: ``ticks`` the
-    evaluated ticks whose per-tick topics are published, in message order, as (index of the
-    message in the batch, margins): every one with ``tick_topics: every``, the newest with
-    ``newest``; ``skipped`` complete states not evaluated (late, not the newest);
-    ``rejected`` the reason the last refused message was refused, or None."""
+    """:meth:`MonitorState.on_raw_batch`'s result: ``ticks`` to publish as (message index,
+    margins), every one (``tick_topics: every``) or the newest; ``skipped`` late states not
+    evaluated; ``rejected`` the reason the last refused message was refused, or None."""
 
     ticks: list[tuple[int, Margins]]
     skipped: int
@@ -261,15 +259,12 @@ class MonitorState:
         by :meth:`MarginModel.evaluate_batch` (lambda_min eq. 5, Theorem 1 eq. 9, Theorem 2
         eq. 14; the batch kernel runs the per-tick kernel on every row, so the numbers are
         bit-identical to one :meth:`MarginModel.evaluate` each). The ticks then enter the
-        window, the extremes and the input health one by one in message order: every
-        message is still one tick.
+        window, the extremes and the input health as one tick each, in one vectorised pass.
 
         The newest pose first: a complete state received more than ``config.tick_period +
-        config.skip_backlog`` s before this call (the lag of its message) that is not the
-        newest of the batch is
-        merged (later partial messages build on it) and only its lambda_min is computed (for
-        the window's minimum and singular count), counted in ``health.skipped``; the newest
-        complete state is always evaluated."""
+        config.skip_backlog`` s before this call that is not the newest of the batch is merged
+        (later partial messages build on it) and only its lambda_min is computed (for the
+        window's minimum and singular count), counted in ``health.skipped``."""
         states: list[np.ndarray] = []
         lags: list[float | None] = []
         index: list[int] = []
@@ -302,9 +297,8 @@ class MonitorState:
         return TickBatch(ticks, len(lags) - len(keep), rejected)
 
     def _skipped(self, states: list[np.ndarray]) -> None:
-        """Late states left out of the full evaluation: λmin alone (eq. 5, no derivatives:
-        a fraction of a tick's cost) still enters the window's minimum and its singular
-        count, so a dip into D is never lost; their margins are in no minimum."""
+        """Late states left out of the full evaluation: λmin alone (eq. 5, a fraction of a
+        tick's cost) enters the window's minimum and singular count (no dip into D is lost)."""
         w, model = self.window, self.model
         w.skipped += len(states)
         if model is None:
@@ -323,12 +317,10 @@ class MonitorState:
 
     def _tick_all(self, states: list[np.ndarray], index: list[int], now: float
                   ) -> tuple[list[tuple[int, Margins]], int | None]:
-        """Evaluate the states and enter every tick (the latest value, the window, the input
-        health), in message order: (the ticks to publish as (index, margins), the position
-        in ``states`` of the newest tick or None). Several states: one batch call and one
-        vectorised window update (the per-tick Python cost is what a second chain adds,
-        issue 20); one state, or a batch the kernel refused: one call per state, so one bad
-        configuration does not cost the others their tick."""
+        """Evaluate the states and enter every tick (latest value, window, input health) in
+        order; (the ticks to publish as (index, margins), the newest tick's position or None).
+        Several states: one batch call, one vectorised window update (issue 20); else, or when
+        the batch fails, one call per state (one bad configuration costs no other its tick)."""
         model = self.model
         if len(states) > 1 and model is not None:
             try:
@@ -336,13 +328,12 @@ class MonitorState:
             except _KERNEL_ERRORS:
                 pass
             else:
-                qs = np.array(states)
                 self.window.add_batch(bm.values, float(model.settings.lambda_0))
-                self.health.tick_batch(qs)
+                self.health.tick_batch(np.array(states))
                 self._last_tick = now
                 end = len(states) - 1
                 rows = range(len(states)) if self.config.tick_topics == "every" else (end,)
-                ticks = [(index[i], _row(bm, i)) for i in rows]
+                ticks = [(index[i], bm.row(i)) for i in rows]
                 self.latest = ticks[-1][1]
                 return ticks, end
         ticks = []
@@ -357,8 +348,7 @@ class MonitorState:
         return ticks, last
 
     def _evaluate_all(self, states: list[np.ndarray]) -> list[Margins | None]:
-        """The margins of every state, one call each (None where the kernel could not give a
-        number, counted as a kernel failure)."""
+        """The margins of every state, one call each (None, counted: no number from the kernel)."""
         model = self.model
         if not states or model is None:
             return []
@@ -573,12 +563,6 @@ class MonitorState:
         self._window_began = time.monotonic()
         health.reset()
         return statuses
-
-
-def _row(bm: BatchMargins, i: int) -> Margins:
-    """Row i of a batch as one tick's margins (the values :meth:`MarginModel.evaluate` gives)."""
-    return Margins(bm.model, {k: (None if v is None else v[i]) for k, v in bm.values.items()},
-                   bm.eigenvalues[i])
 
 
 def _tick_values(model: MarginModel, m: Margins | None) -> tuple[tuple[str, str], ...]:
